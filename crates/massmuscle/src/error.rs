@@ -1,0 +1,89 @@
+//! Error types shared by the library, the CLI and the Python bindings. Every
+//! message names what was wrong, the value, and what is allowed.
+
+use crate::solve::SolverError;
+
+/// A parameter outside its allowed range, or a malformed configuration.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("invalid value for `{field}`: {value} (allowed: {allowed})")]
+pub struct ConfigError {
+    /// The configuration key or CLI flag name (without dashes).
+    pub field: String,
+    /// The offending value as given.
+    pub value: String,
+    /// What would have been accepted.
+    pub allowed: String,
+}
+
+impl ConfigError {
+    /// Builds an error for `field` holding `value`.
+    pub fn new(
+        field: impl Into<String>,
+        value: impl std::fmt::Display,
+        allowed: impl Into<String>,
+    ) -> Self {
+        Self {
+            field: field.into(),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
+    }
+}
+
+/// A simulation that could not be completed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("simulation failed at t = {t:.9e} s: {message}")]
+pub struct SimulationError {
+    /// Time reached, s.
+    pub t: f64,
+    /// The segment (1-based, between masses n and n+1) involved, if any.
+    pub segment: Option<usize>,
+    /// What happened.
+    pub message: String,
+}
+
+impl SimulationError {
+    pub(crate) fn from_solver(e: SolverError, segment: Option<usize>) -> Self {
+        let t = match &e {
+            SolverError::InitialState(_) => 0.0,
+            SolverError::StepSizeTooSmall { t, .. } | SolverError::TooManySteps { t, .. } => *t,
+        };
+        Self {
+            t,
+            segment,
+            message: e.to_string(),
+        }
+    }
+}
+
+/// Any error of the library.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// Bad input.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// A run that failed.
+    #[error(transparent)]
+    Simulation(#[from] SimulationError),
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Anything else (message in words).
+    #[error("{0}")]
+    Other(String),
+}
+
+impl Error {
+    /// Wraps an I/O error with the path it concerns.
+    pub fn io(path: impl AsRef<std::path::Path>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.as_ref().display().to_string(),
+            source,
+        }
+    }
+}

@@ -1,0 +1,299 @@
+//! Fibre types, the base muscle (rat plantaris) and its geometric scaling,
+//! resolved into one validated [`MuscleSpec`] in SI units.
+
+use super::curves::{ActiveForceLength, ForceVelocity, PassiveForceLength};
+use crate::error::ConfigError;
+use serde::Serialize;
+
+/// Fibre type of a homogeneous muscle: its maximum unloaded strain rate and
+/// force-velocity curvature.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Fibre {
+    /// `slow`, `fast` or `custom`.
+    pub name: String,
+    /// Maximum unloaded strain rate, s^-1 (negative: shortening).
+    pub epsdot0: f64,
+    /// Curvature `k` of the force-velocity hyperbola.
+    pub curvature: f64,
+}
+
+impl Fibre {
+    /// Slow fibres: `epsdot0 = -5 s^-1`, `k = 0.18`.
+    pub fn slow() -> Self {
+        Self {
+            name: "slow".into(),
+            epsdot0: -5.0,
+            curvature: 0.18,
+        }
+    }
+
+    /// Fast fibres: `epsdot0 = -10 s^-1`, `k = 0.29`.
+    pub fn fast() -> Self {
+        Self {
+            name: "fast".into(),
+            epsdot0: -10.0,
+            curvature: 0.29,
+        }
+    }
+
+    /// A preset by name.
+    pub fn by_name(name: &str) -> Result<Self, ConfigError> {
+        match name {
+            "slow" => Ok(Self::slow()),
+            "fast" => Ok(Self::fast()),
+            other => Err(ConfigError::new(
+                "fibre",
+                format!("{other:?}"),
+                "\"slow\" or \"fast\" (or give epsdot0 and curvature)",
+            )),
+        }
+    }
+
+    /// A custom fibre; validates both values.
+    pub fn custom(epsdot0: f64, curvature: f64) -> Result<Self, ConfigError> {
+        if !(epsdot0.is_finite() && epsdot0 < 0.0) {
+            return Err(ConfigError::new(
+                "epsdot0",
+                epsdot0,
+                "a finite negative strain rate in s^-1, e.g. -10",
+            ));
+        }
+        if !(curvature.is_finite() && curvature > 0.0) {
+            return Err(ConfigError::new(
+                "curvature",
+                curvature,
+                "a finite number > 0, e.g. 0.29",
+            ));
+        }
+        Ok(Self {
+            name: "custom".into(),
+            epsdot0,
+            curvature,
+        })
+    }
+}
+
+/// Dimensions of the unscaled (scale factor 1) base muscle.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BaseMuscle {
+    /// Optimal length `L0`, m.
+    pub optimal_length: f64,
+    /// Cross-sectional area, m^2.
+    pub area: f64,
+    /// Density, kg m^-3.
+    pub density: f64,
+    /// Maximum isometric stress `sigma0`, Pa.
+    pub max_stress: f64,
+}
+
+/// The rat plantaris (MODEL.md section 2): 34 mm, 29 mm^2, 1060 kg m^-3,
+/// 200 kPa; so 1.04516 g and 5.8 N.
+pub const BASE_MUSCLE: BaseMuscle = BaseMuscle {
+    optimal_length: 0.034,
+    area: 29e-6,
+    density: 1060.0,
+    max_stress: 200e3,
+};
+
+impl BaseMuscle {
+    /// Mass `rho A L0`, kg.
+    pub fn mass(&self) -> f64 {
+        self.density * self.area * self.optimal_length
+    }
+}
+
+/// A fully resolved, validated muscle: geometry after scaling, the chain
+/// discretisation, activation, fibre, load and curve constants. SI units.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MuscleSpec {
+    /// Linear scale factor applied to the base muscle.
+    pub scale: f64,
+    /// Optimal muscle length `L0`, m.
+    pub optimal_length: f64,
+    /// Cross-sectional area, m^2.
+    pub area: f64,
+    /// Density, kg m^-3.
+    pub density: f64,
+    /// Maximum isometric stress, Pa.
+    pub max_stress: f64,
+    /// Number of point masses `N` (>= 2), the fixed one included.
+    pub masses: usize,
+    /// Activation `q` in (0, 1].
+    pub activation: f64,
+    /// Fibre type.
+    pub fibre: Fibre,
+    /// External force as a fraction of `F0` (>= 0; pulls the free end away
+    /// from the fixed one, i.e. resists shortening).
+    pub load: f64,
+    /// Active force-strain curve constants.
+    pub active_curve: ActiveForceLength,
+    /// Passive force-strain curve constants.
+    pub passive_curve: PassiveForceLength,
+    /// Slope constant of the lengthening branch of Fv (7.56).
+    pub eccentric_slope: f64,
+}
+
+impl MuscleSpec {
+    /// The base muscle scaled by `scale`, with the study's curves.
+    pub fn new(
+        base: BaseMuscle,
+        scale: f64,
+        masses: usize,
+        activation: f64,
+        fibre: Fibre,
+        load: f64,
+    ) -> Result<Self, ConfigError> {
+        validate_positive("scale", scale)?;
+        validate_positive("optimal-length", base.optimal_length)?;
+        validate_positive("area", base.area)?;
+        validate_positive("density", base.density)?;
+        validate_positive("max-stress", base.max_stress)?;
+        if masses < 2 {
+            return Err(ConfigError::new(
+                "masses",
+                masses,
+                "an integer >= 2 (the fixed mass counts)",
+            ));
+        }
+        if masses > 1_000_000 {
+            return Err(ConfigError::new(
+                "masses",
+                masses,
+                "an integer from 2 to 1000000",
+            ));
+        }
+        if !(activation.is_finite() && activation > 0.0 && activation <= 1.0) {
+            return Err(ConfigError::new(
+                "activation",
+                activation,
+                "0 < activation <= 1",
+            ));
+        }
+        if !(load.is_finite() && load >= 0.0) {
+            return Err(ConfigError::new(
+                "load",
+                load,
+                "a finite fraction of F0 >= 0, e.g. 0.01",
+            ));
+        }
+        Fibre::custom(fibre.epsdot0, fibre.curvature)?;
+        Ok(Self {
+            scale,
+            optimal_length: base.optimal_length * scale,
+            area: base.area * scale * scale,
+            density: base.density,
+            max_stress: base.max_stress,
+            masses,
+            activation,
+            fibre,
+            load,
+            active_curve: ActiveForceLength::default(),
+            passive_curve: PassiveForceLength::default(),
+            eccentric_slope: 7.56,
+        })
+    }
+
+    /// The scale factor that gives `base` the mass `mass_kg`.
+    pub fn scale_for_mass(base: &BaseMuscle, mass_kg: f64) -> Result<f64, ConfigError> {
+        validate_positive("mass", mass_kg)?;
+        Ok((mass_kg / base.mass()).cbrt())
+    }
+
+    /// Total mass `M = rho A L0`, kg.
+    pub fn mass(&self) -> f64 {
+        self.density * self.area * self.optimal_length
+    }
+
+    /// Maximum isometric force `F0 = sigma0 A`, N.
+    pub fn max_isometric_force(&self) -> f64 {
+        self.max_stress * self.area
+    }
+
+    /// Mass of each point mass, `M / N`, kg.
+    pub fn point_mass(&self) -> f64 {
+        self.mass() / self.masses as f64
+    }
+
+    /// Optimal segment length `l0 = L0 / (N - 1)`, m.
+    pub fn segment_length(&self) -> f64 {
+        self.optimal_length / (self.masses - 1) as f64
+    }
+
+    /// The dimensionless group `Pi = |epsdot0| L0 sqrt(rho / sigma0)`
+    /// (MODEL.md section 7): muscles with equal `Pi` (and equal q, k, load
+    /// and curves) have identical normalised behaviour.
+    pub fn inertia_number(&self) -> f64 {
+        self.fibre.epsdot0.abs() * self.optimal_length * (self.density / self.max_stress).sqrt()
+    }
+
+    /// The force-velocity curve of this muscle's fibres.
+    pub fn force_velocity(&self) -> ForceVelocity {
+        ForceVelocity {
+            epsdot0: self.fibre.epsdot0,
+            curvature: self.fibre.curvature,
+            eccentric_slope: self.eccentric_slope,
+        }
+    }
+
+    /// Strain rate of a massless muscle at strain `eps` under this load:
+    /// solves `q Fa(eps) Fv(epsdot) + Fp(eps) = load`. `None` when the load
+    /// is not below the isometric force there (no shortening).
+    pub fn massless_strain_rate(&self, eps: f64) -> Option<f64> {
+        let active = self.activation * self.active_curve.value(eps);
+        let fv_needed = (self.load - self.passive_curve.value(eps)) / active;
+        (fv_needed < 1.0).then(|| self.force_velocity().inverse_shortening(fv_needed))
+    }
+}
+
+fn validate_positive(field: &str, value: f64) -> Result<(), ConfigError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::new(field, value, "a finite number > 0"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn base_muscle_and_scaling_match_model_md() {
+        let base = MuscleSpec::new(BASE_MUSCLE, 1.0, 16, 1.0, Fibre::fast(), 0.01).unwrap();
+        assert!((base.mass() - 1.04516e-3).abs() < 1e-9);
+        assert!((base.max_isometric_force() - 5.8).abs() < 1e-12);
+        let big = MuscleSpec::new(BASE_MUSCLE, 25.0, 16, 1.0, Fibre::fast(), 0.01).unwrap();
+        assert!((big.optimal_length - 0.85).abs() < 1e-12);
+        assert!((big.max_isometric_force() - 3625.0).abs() < 1e-9);
+        assert!((big.mass() - 16.3306).abs() < 1e-3);
+        let lambda = MuscleSpec::scale_for_mass(&BASE_MUSCLE, big.mass()).unwrap();
+        assert!((lambda - 25.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn massless_rate_is_epsdot0_at_optimal_length_under_passive_load() {
+        for q in [0.2, 0.5, 1.0] {
+            let spec = MuscleSpec::new(BASE_MUSCLE, 1.0, 16, q, Fibre::slow(), 0.0).unwrap();
+            let load = spec.passive_curve.value(0.0);
+            let spec = MuscleSpec { load, ..spec };
+            let rate = spec.massless_strain_rate(0.0).unwrap();
+            assert!((rate - -5.0).abs() < 1e-12, "{rate}");
+        }
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        let err = MuscleSpec::new(BASE_MUSCLE, 1.0, 1, 1.0, Fibre::fast(), 0.01).unwrap_err();
+        assert_eq!(err.field, "masses");
+        let err = MuscleSpec::new(BASE_MUSCLE, 1.0, 16, 1.5, Fibre::fast(), 0.01).unwrap_err();
+        assert_eq!(err.field, "activation");
+        assert!(err.to_string().contains("1.5"));
+        let err = MuscleSpec::new(BASE_MUSCLE, -2.0, 16, 1.0, Fibre::fast(), 0.01).unwrap_err();
+        assert_eq!(err.field, "scale");
+        let err = MuscleSpec::new(BASE_MUSCLE, 1.0, 16, 1.0, Fibre::fast(), f64::NAN).unwrap_err();
+        assert_eq!(err.field, "load");
+        assert_eq!(Fibre::custom(5.0, 0.2).unwrap_err().field, "epsdot0");
+        assert_eq!(Fibre::custom(-5.0, 0.0).unwrap_err().field, "curvature");
+        assert_eq!(Fibre::by_name("medium").unwrap_err().field, "fibre");
+    }
+}

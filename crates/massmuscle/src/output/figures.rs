@@ -1,0 +1,1 @@
+//! Figures (SVG and PNG) with plotters and a bundled font.

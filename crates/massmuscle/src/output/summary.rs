@@ -1,0 +1,70 @@
+//! The summary of one simulation as JSON (`summary.json`, `--json`).
+
+use crate::protocol::Outcome;
+use serde_json::{json, Value};
+
+/// The summary document. `wall_seconds` is measured by the caller.
+pub fn summary_json(outcome: &Outcome, wall_seconds: f64) -> Value {
+    let plan = &outcome.plan;
+    let m = &plan.muscle;
+    let s = &outcome.stats;
+    let e = &outcome.energy;
+    json!({
+        "program": "massmuscle",
+        "version": crate::VERSION,
+        "sign_convention": super::SIGN_CONVENTION,
+        "protocol": plan.protocol.to_string(),
+        "status": outcome.status.as_str(),
+        "max_strain_rate": outcome.max_strain_rate,
+        "max_strain_rate_ratio": outcome.max_strain_rate_ratio,
+        "t_peak": outcome.t_peak,
+        "length_at_peak": outcome.length_at_peak,
+        "prestretch": outcome.prestretch,
+        "prestretch_residual": outcome.prestretch_residual,
+        "stop_reason": outcome.stop_reason,
+        "t_final": outcome.t_final,
+        "units": {
+            "max_strain_rate": "1/s", "max_strain_rate_ratio": "1", "t_peak": "s",
+            "length_at_peak": "L/L0", "prestretch": "strain", "t_final": "s", "energy": "J"
+        },
+        "muscle": {
+            "mass_kg": m.mass(),
+            "optimal_length_m": m.optimal_length,
+            "max_isometric_force_n": m.max_isometric_force(),
+            "scale": m.scale,
+            "area_m2": m.area,
+            "density_kg_m3": m.density,
+            "max_stress_pa": m.max_stress,
+            "masses": m.masses,
+            "activation": m.activation,
+            "fibre": m.fibre.name,
+            "epsdot0": m.fibre.epsdot0,
+            "curvature": m.fibre.curvature,
+            "load": m.load,
+            "inertia_number": m.inertia_number(),
+        },
+        "energy": {
+            "kinetic": e.kinetic,
+            "work_active": e.work_active,
+            "work_passive": e.work_passive,
+            "work_load": e.work_load,
+            "passive_energy_released": e.passive_energy_released,
+            "residual": e.residual,
+        },
+        "solver": {
+            "method": "radau5 (Radau IIA order 5, banded LU)",
+            "rtol": plan.solver.rtol,
+            "atol": plan.solver.atol,
+            "atol_scaling": "positions: atol * L0; velocities: atol * L0 * |epsdot0|",
+            "integrations": outcome.integrations,
+            "steps": s.steps,
+            "rejected_steps": s.rejected_steps,
+            "newton_failures": s.newton_failures,
+            "newton_iterations": s.newton_iterations,
+            "rhs_evals": s.rhs_evals,
+            "jacobian_evals": s.jacobian_evals,
+            "lu_decompositions": s.lu_decompositions,
+        },
+        "wall_seconds": wall_seconds,
+    })
+}

@@ -1,0 +1,366 @@
+//! Banded matrices and their LU factorisation with partial pivoting, generic
+//! over real and complex entries (Radau IIA needs one real and one complex
+//! system per step). Storage follows LAPACK's `gbtrf`: pivoting can widen
+//! the upper band by the lower bandwidth, so that room is reserved.
+//! A factorisation and a solve cost O(n kl (kl + ku)).
+
+use num_complex::Complex64;
+use std::ops::{Add, Div, Mul, Neg, Sub};
+
+/// Entries a banded LU can work with.
+pub trait Scalar:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + std::fmt::Debug
+{
+    /// The additive identity.
+    fn zero() -> Self;
+    /// Embeds a real number.
+    fn from_real(x: f64) -> Self;
+    /// A cheap magnitude for choosing pivots (`|re| + |im|`, as LAPACK's `cabs1`).
+    fn magnitude(self) -> f64;
+}
+
+impl Scalar for f64 {
+    #[inline]
+    fn zero() -> Self {
+        0.0
+    }
+    #[inline]
+    fn from_real(x: f64) -> Self {
+        x
+    }
+    #[inline]
+    fn magnitude(self) -> f64 {
+        self.abs()
+    }
+}
+
+impl Scalar for Complex64 {
+    #[inline]
+    fn zero() -> Self {
+        Complex64::new(0.0, 0.0)
+    }
+    #[inline]
+    fn from_real(x: f64) -> Self {
+        Complex64::new(x, 0.0)
+    }
+    #[inline]
+    fn magnitude(self) -> f64 {
+        self.re.abs() + self.im.abs()
+    }
+}
+
+/// A square banded matrix stored by rows: row `i` holds columns
+/// `i - lower ..= i + upper`.
+#[derive(Debug, Clone)]
+pub struct BandMatrix<T> {
+    n: usize,
+    lower: usize,
+    upper: usize,
+    data: Vec<T>,
+}
+
+impl<T: Scalar> BandMatrix<T> {
+    /// A zero matrix of order `n` with the given bandwidths.
+    pub fn zeros(n: usize, lower: usize, upper: usize) -> Self {
+        let lower = lower.min(n.saturating_sub(1));
+        let upper = upper.min(n.saturating_sub(1));
+        Self {
+            n,
+            lower,
+            upper,
+            data: vec![T::zero(); n * (lower + upper + 1)],
+        }
+    }
+
+    /// Order of the matrix.
+    pub fn order(&self) -> usize {
+        self.n
+    }
+
+    /// `(lower, upper)` bandwidths.
+    pub fn bandwidths(&self) -> (usize, usize) {
+        (self.lower, self.upper)
+    }
+
+    #[inline]
+    fn index(&self, i: usize, j: usize) -> Option<usize> {
+        if j + self.lower < i || j > i + self.upper || i >= self.n || j >= self.n {
+            None
+        } else {
+            Some(i * (self.lower + self.upper + 1) + (j + self.lower - i))
+        }
+    }
+
+    /// Entry `(i, j)`; zero outside the band.
+    #[inline]
+    pub fn get(&self, i: usize, j: usize) -> T {
+        self.index(i, j).map_or(T::zero(), |k| self.data[k])
+    }
+
+    /// Sets entry `(i, j)`.
+    ///
+    /// # Panics
+    /// If `(i, j)` lies outside the band: that is a bug in the caller's
+    /// declared bandwidth, not a run-time condition.
+    #[inline]
+    pub fn set(&mut self, i: usize, j: usize, value: T) {
+        let k = self
+            .index(i, j)
+            .unwrap_or_else(|| panic!("entry ({i}, {j}) outside the band"));
+        self.data[k] = value;
+    }
+
+    /// Adds to entry `(i, j)` (same panics as [`BandMatrix::set`]).
+    #[inline]
+    pub fn add(&mut self, i: usize, j: usize, value: T) {
+        let k = self
+            .index(i, j)
+            .unwrap_or_else(|| panic!("entry ({i}, {j}) outside the band"));
+        self.data[k] = self.data[k] + value;
+    }
+
+    /// Sets every entry to zero.
+    pub fn fill_zero(&mut self) {
+        self.data.iter_mut().for_each(|x| *x = T::zero());
+    }
+
+    /// `y = A x`.
+    pub fn mul_vec(&self, x: &[T], y: &mut [T]) {
+        for (i, yi) in y.iter_mut().enumerate().take(self.n) {
+            let lo = i.saturating_sub(self.lower);
+            let hi = (i + self.upper).min(self.n - 1);
+            let mut acc = T::zero();
+            for (j, xj) in x.iter().enumerate().take(hi + 1).skip(lo) {
+                acc = acc + self.get(i, j) * *xj;
+            }
+            *yi = acc;
+        }
+    }
+}
+
+/// The matrix was singular to working precision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SingularMatrix {
+    /// Elimination step at which a zero pivot appeared.
+    pub column: usize,
+}
+
+/// LU factors of `shift I - J` for a banded `J`, with partial pivoting.
+#[derive(Debug, Clone)]
+pub struct BandLu<T> {
+    n: usize,
+    lower: usize,
+    /// Upper bandwidth of `U` after pivoting: `upper + lower`.
+    upper_u: usize,
+    width: usize,
+    data: Vec<T>,
+    pivots: Vec<usize>,
+}
+
+impl<T: Scalar> BandLu<T> {
+    /// Workspace for matrices of order `n` with the given bandwidths.
+    pub fn new(n: usize, lower: usize, upper: usize) -> Self {
+        let lower = lower.min(n.saturating_sub(1));
+        let upper = upper.min(n.saturating_sub(1));
+        let upper_u = (upper + lower).min(n.saturating_sub(1));
+        let width = lower + upper_u + 1;
+        Self {
+            n,
+            lower,
+            upper_u,
+            width,
+            data: vec![T::zero(); n * width],
+            pivots: vec![0; n],
+        }
+    }
+
+    #[inline]
+    fn at(&self, i: usize, j: usize) -> usize {
+        // Valid for j in i - lower ..= i + upper_u.
+        i * self.width + (j + self.lower - i)
+    }
+
+    /// Forms `shift I - jac` and factorises it in place.
+    pub fn factor_shifted(
+        &mut self,
+        shift: T,
+        jac: &BandMatrix<f64>,
+    ) -> Result<(), SingularMatrix> {
+        assert_eq!(jac.order(), self.n, "matrix order mismatch");
+        let (jl, ju) = jac.bandwidths();
+        assert!(jl <= self.lower && ju + self.lower <= self.upper_u + self.lower);
+        self.data.iter_mut().for_each(|x| *x = T::zero());
+        for i in 0..self.n {
+            let lo = i.saturating_sub(jl);
+            let hi = (i + ju).min(self.n - 1);
+            for j in lo..=hi {
+                let k = self.at(i, j);
+                self.data[k] = T::from_real(-jac.get(i, j));
+            }
+            let k = self.at(i, i);
+            self.data[k] = self.data[k] + shift;
+        }
+        self.factor()
+    }
+
+    fn factor(&mut self) -> Result<(), SingularMatrix> {
+        let n = self.n;
+        for k in 0..n {
+            let last_row = (k + self.lower).min(n - 1);
+            let last_col = (k + self.upper_u).min(n - 1);
+            // Pivot: largest magnitude in column k, rows k..=last_row.
+            let mut p = k;
+            let mut best = self.data[self.at(k, k)].magnitude();
+            for r in k + 1..=last_row {
+                let m = self.data[self.at(r, k)].magnitude();
+                if m > best {
+                    best = m;
+                    p = r;
+                }
+            }
+            self.pivots[k] = p;
+            if best == 0.0 || !best.is_finite() {
+                return Err(SingularMatrix { column: k });
+            }
+            if p != k {
+                for j in k..=last_col {
+                    let (a, b) = (self.at(k, j), self.at(p, j));
+                    self.data.swap(a, b);
+                }
+            }
+            let pivot = self.data[self.at(k, k)];
+            for r in k + 1..=last_row {
+                let ark = self.at(r, k);
+                let l = self.data[ark] / pivot;
+                self.data[ark] = l;
+                for j in k + 1..=last_col {
+                    let (arj, akj) = (self.at(r, j), self.at(k, j));
+                    self.data[arj] = self.data[arj] - l * self.data[akj];
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Solves `A x = b` in place, `A` being the last matrix factorised.
+    pub fn solve(&self, b: &mut [T]) {
+        let n = self.n;
+        for k in 0..n {
+            let p = self.pivots[k];
+            if p != k {
+                b.swap(k, p);
+            }
+            let bk = b[k];
+            for r in k + 1..=(k + self.lower).min(n - 1) {
+                b[r] = b[r] - self.data[self.at(r, k)] * bk;
+            }
+        }
+        for k in (0..n).rev() {
+            let mut acc = b[k];
+            for j in k + 1..=(k + self.upper_u).min(n - 1) {
+                acc = acc - self.data[self.at(k, j)] * b[j];
+            }
+            b[k] = acc / self.data[self.at(k, k)];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deterministic pseudo-random sequence (no dependency needed).
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
+    }
+
+    fn check_solve<T: Scalar>(shift: T, n: usize, kl: usize, ku: usize, seed: &mut u64) -> f64 {
+        let mut jac = BandMatrix::<f64>::zeros(n, kl, ku);
+        for i in 0..n {
+            for j in i.saturating_sub(kl)..=(i + ku).min(n - 1) {
+                jac.set(i, j, lcg(seed));
+            }
+        }
+        let x_true: Vec<T> = (0..n).map(|_| T::from_real(lcg(seed))).collect();
+        // b = (shift I - J) x
+        let mut b = vec![T::zero(); n];
+        for i in 0..n {
+            let mut acc = shift * x_true[i];
+            for (j, xj) in x_true.iter().enumerate() {
+                acc = acc - T::from_real(jac.get(i, j)) * *xj;
+            }
+            b[i] = acc;
+        }
+        let mut lu = BandLu::<T>::new(n, kl, ku);
+        lu.factor_shifted(shift, &jac).unwrap();
+        let mut x = b.clone();
+        lu.solve(&mut x);
+        // Backward error |A x - b| / (|A| |x|): what partial pivoting
+        // guarantees, whatever the conditioning of the random matrix.
+        let mut worst: f64 = 0.0;
+        let mut norm_a: f64 = 0.0;
+        for i in 0..n {
+            let mut acc = shift * x[i];
+            let mut row = shift.magnitude();
+            for (j, xj) in x.iter().enumerate() {
+                acc = acc - T::from_real(jac.get(i, j)) * *xj;
+                row += jac.get(i, j).abs();
+            }
+            norm_a = norm_a.max(row);
+            worst = worst.max((acc - b[i]).magnitude());
+        }
+        let norm_x = x.iter().map(|v| v.magnitude()).fold(0.0, f64::max);
+        worst / (norm_a * norm_x)
+    }
+
+    #[test]
+    fn real_and_complex_solves_recover_known_solution() {
+        let mut seed = 42;
+        for &(n, kl, ku) in &[
+            (1, 0, 0),
+            (5, 1, 1),
+            (30, 3, 2),
+            (64, 3, 2),
+            (17, 16, 16),
+            (40, 0, 3),
+        ] {
+            // A small shift forces pivoting in most columns.
+            let err = check_solve(0.05f64, n, kl, ku, &mut seed);
+            assert!(err < 1e-13, "real n={n} kl={kl} ku={ku}: {err}");
+            let err = check_solve(Complex64::new(0.1, 2.0), n, kl, ku, &mut seed);
+            assert!(err < 1e-13, "complex n={n} kl={kl} ku={ku}: {err}");
+        }
+    }
+
+    #[test]
+    fn singular_matrix_is_reported() {
+        let jac = BandMatrix::<f64>::zeros(4, 1, 1);
+        let mut lu = BandLu::<f64>::new(4, 1, 1);
+        assert_eq!(
+            lu.factor_shifted(0.0, &jac),
+            Err(SingularMatrix { column: 0 })
+        );
+    }
+
+    #[test]
+    fn band_storage_rejects_nothing_inside_and_reads_zero_outside() {
+        let mut m = BandMatrix::<f64>::zeros(6, 2, 1);
+        m.set(5, 3, 2.0);
+        m.add(5, 3, 1.0);
+        assert_eq!(m.get(5, 3), 3.0);
+        assert_eq!(m.get(0, 5), 0.0);
+        let x = [1.0; 6];
+        let mut y = [0.0; 6];
+        m.mul_vec(&x, &mut y);
+        assert_eq!(y[5], 3.0);
+    }
+}

@@ -1,0 +1,109 @@
+//! Generic stiff ODE machinery. Nothing here knows about muscles: the
+//! integrator sees an [`OdeSystem`] with a banded Jacobian and is tested on
+//! textbook problems (Van der Pol, Robertson, a linear system with a known
+//! solution) as well as on the muscle chain.
+
+pub mod banded;
+pub mod events;
+pub mod radau5;
+
+pub use banded::{BandLu, BandMatrix};
+pub use radau5::{Radau5, RadauOptions, SolverStats};
+
+/// A right-hand side evaluated outside its domain (for the muscle: a
+/// segment of zero or negative length). The integrator answers by cutting
+/// the step; if that does not help it stops with [`SolverError`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct DomainError {
+    /// What went wrong, in words a user can act on.
+    pub message: String,
+}
+
+impl std::fmt::Display for DomainError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for DomainError {}
+
+/// Lower and upper bandwidth of a Jacobian: entry `(i, j)` may be non-zero
+/// only for `i - lower <= j <= i + upper`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Bandwidth {
+    /// Sub-diagonals.
+    pub lower: usize,
+    /// Super-diagonals.
+    pub upper: usize,
+}
+
+/// A first-order system `y' = f(t, y)` with a banded Jacobian.
+pub trait OdeSystem {
+    /// Number of unknowns.
+    fn dim(&self) -> usize;
+
+    /// Bandwidth of `df/dy`.
+    fn bandwidth(&self) -> Bandwidth;
+
+    /// Writes `f(t, y)` into `dy`.
+    fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError>;
+
+    /// Writes `df/dy` at `(t, y)` into `jac` (already zeroed, with this
+    /// system's bandwidth).
+    fn jacobian(&self, t: f64, y: &[f64], jac: &mut BandMatrix<f64>) -> Result<(), DomainError>;
+
+    /// Number of quadrature outputs `q' = g(t, y)` integrated alongside the
+    /// solution (work, energy, ...). They do not feed back into `f`, are
+    /// integrated with the same Radau weights (so to the same order) and
+    /// take no part in error control.
+    fn quadrature_dim(&self) -> usize {
+        0
+    }
+
+    /// Writes the quadrature integrands `g(t, y)`.
+    fn quadrature(&self, _t: f64, _y: &[f64], _g: &mut [f64]) {}
+}
+
+/// Why an integration stopped early.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SolverError {
+    /// The right-hand side is undefined at the initial state.
+    InitialState(DomainError),
+    /// The step size fell below what floating point can resolve.
+    StepSizeTooSmall {
+        /// Time reached, s.
+        t: f64,
+        /// Step size tried last.
+        h: f64,
+        /// The last domain error met while cutting the step, if any.
+        cause: Option<DomainError>,
+    },
+    /// `max_steps` accepted steps were taken without reaching the end.
+    TooManySteps {
+        /// Time reached.
+        t: f64,
+        /// The limit.
+        max_steps: usize,
+    },
+}
+
+impl std::fmt::Display for SolverError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SolverError::InitialState(e) => write!(f, "the initial state is invalid: {e}"),
+            SolverError::StepSizeTooSmall { t, h, cause } => {
+                write!(f, "step size {h:.3e} s too small at t = {t:.9e} s")?;
+                if let Some(c) = cause {
+                    write!(f, ": {c}")?;
+                }
+                Ok(())
+            }
+            SolverError::TooManySteps { t, max_steps } => write!(
+                f,
+                "more than {max_steps} steps were needed (stopped at t = {t:.9e} s); raise max-steps or loosen the tolerances"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for SolverError {}

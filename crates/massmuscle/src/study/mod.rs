@@ -1,0 +1,1 @@
+//! Grids and sweeps (filled in by the study work).

@@ -1,0 +1,249 @@
+//! The Radau IIA integrator on textbook stiff problems with known answers.
+//! Reference values: the IVP test set of Mazzia and Magherini (Van der Pol,
+//! eps = 1e-6 at t = 2) and Hairer and Wanner (Robertson at t = 40), both
+//! confirmed here against scipy's Radau at rtol 1e-13.
+
+use massmuscle::solve::{BandMatrix, Bandwidth, DomainError, OdeSystem, Radau5, RadauOptions};
+
+fn integrate<S: OdeSystem>(
+    sys: &S,
+    y0: &[f64],
+    t_end: f64,
+    rtol: f64,
+    atol: Vec<f64>,
+) -> (Vec<f64>, massmuscle::solve::SolverStats) {
+    let opts = RadauOptions {
+        rtol,
+        atol,
+        ..Default::default()
+    };
+    let mut ode = Radau5::new(sys, 0.0, y0, t_end, opts).unwrap();
+    while ode.step().unwrap() {}
+    assert_eq!(ode.t(), t_end);
+    (ode.y().to_vec(), ode.stats())
+}
+
+/// Van der Pol in Hairer's scaling: y1' = y2, y2' = ((1 - y1^2) y2 - y1)/eps.
+struct VanDerPol {
+    eps: f64,
+}
+
+impl OdeSystem for VanDerPol {
+    fn dim(&self) -> usize {
+        2
+    }
+    fn bandwidth(&self) -> Bandwidth {
+        Bandwidth { lower: 1, upper: 1 }
+    }
+    fn rhs(&self, _t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError> {
+        dy[0] = y[1];
+        dy[1] = ((1.0 - y[0] * y[0]) * y[1] - y[0]) / self.eps;
+        Ok(())
+    }
+    fn jacobian(&self, _t: f64, y: &[f64], j: &mut BandMatrix<f64>) -> Result<(), DomainError> {
+        j.set(0, 1, 1.0);
+        j.set(1, 0, (-2.0 * y[0] * y[1] - 1.0) / self.eps);
+        j.set(1, 1, (1.0 - y[0] * y[0]) / self.eps);
+        Ok(())
+    }
+}
+
+#[test]
+fn van_der_pol_mu_1000_matches_reference() {
+    let reference = [1.706167732170469, -0.8928097010248125];
+    let mut previous_error = f64::INFINITY;
+    for rtol in [1e-6, 1e-8, 1e-10] {
+        let (y, stats) = integrate(&VanDerPol { eps: 1e-6 }, &[2.0, 0.0], 2.0, rtol, vec![rtol]);
+        let err = (y[0] - reference[0])
+            .abs()
+            .max((y[1] - reference[1]).abs() / 1.0);
+        println!("vdp rtol {rtol:e}: error {err:.2e}, {stats:?}");
+        assert!(err < 300.0 * rtol, "rtol {rtol}: error {err}");
+        assert!(err < previous_error, "error must fall as rtol tightens");
+        previous_error = err;
+        assert!(stats.steps < 20_000);
+    }
+}
+
+/// Robertson's chemical kinetics: the classical stiff test with a linear
+/// invariant y1 + y2 + y3 = 1 that Runge-Kutta methods preserve exactly.
+struct Robertson;
+
+impl OdeSystem for Robertson {
+    fn dim(&self) -> usize {
+        3
+    }
+    fn bandwidth(&self) -> Bandwidth {
+        Bandwidth { lower: 2, upper: 2 }
+    }
+    fn rhs(&self, _t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError> {
+        dy[0] = -0.04 * y[0] + 1e4 * y[1] * y[2];
+        dy[2] = 3e7 * y[1] * y[1];
+        dy[1] = -dy[0] - dy[2];
+        Ok(())
+    }
+    fn jacobian(&self, _t: f64, y: &[f64], j: &mut BandMatrix<f64>) -> Result<(), DomainError> {
+        j.set(0, 0, -0.04);
+        j.set(0, 1, 1e4 * y[2]);
+        j.set(0, 2, 1e4 * y[1]);
+        j.set(2, 1, 6e7 * y[1]);
+        j.set(1, 0, 0.04);
+        j.set(1, 1, -1e4 * y[2] - 6e7 * y[1]);
+        j.set(1, 2, -1e4 * y[1]);
+        Ok(())
+    }
+}
+
+#[test]
+fn robertson_matches_reference_and_conserves_mass() {
+    let reference = [0.7158270687194, 9.18553476455778e-6, 0.28416374574583];
+    let (y, stats) = integrate(
+        &Robertson,
+        &[1.0, 0.0, 0.0],
+        40.0,
+        1e-9,
+        vec![1e-11, 1e-15, 1e-11],
+    );
+    println!("robertson: {y:?} {stats:?}");
+    assert!((y[0] - reference[0]).abs() < 1e-8);
+    assert!((y[1] - reference[1]).abs() < 1e-8 * reference[1]);
+    assert!((y[2] - reference[2]).abs() < 1e-8);
+    assert!((y.iter().sum::<f64>() - 1.0).abs() < 1e-13);
+    // And the long-time behaviour, to t = 4e10 (y2 ~ 2e-13 there).
+    let (y, _) = integrate(
+        &Robertson,
+        &[1.0, 0.0, 0.0],
+        4e10,
+        1e-8,
+        vec![1e-14, 1e-20, 1e-14],
+    );
+    assert!((y[0] - 5.20834516e-8).abs() < 1e-3 * 5.2e-8, "{y:?}");
+    assert!((y.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+}
+
+/// The semi-discrete heat equation u' = D2 u on a grid of n points with
+/// Dirichlet ends: each sine mode decays as exp(-mu_k t) exactly. Stiff
+/// (mu_max / mu_1 ~ 4 n^2 / pi^2) and tridiagonal.
+struct Heat {
+    n: usize,
+    coeff: f64,
+}
+
+impl OdeSystem for Heat {
+    fn dim(&self) -> usize {
+        self.n
+    }
+    fn bandwidth(&self) -> Bandwidth {
+        Bandwidth { lower: 1, upper: 1 }
+    }
+    fn rhs(&self, _t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError> {
+        for i in 0..self.n {
+            let left = if i > 0 { y[i - 1] } else { 0.0 };
+            let right = if i + 1 < self.n { y[i + 1] } else { 0.0 };
+            dy[i] = self.coeff * (left - 2.0 * y[i] + right);
+        }
+        Ok(())
+    }
+    fn jacobian(&self, _t: f64, _y: &[f64], j: &mut BandMatrix<f64>) -> Result<(), DomainError> {
+        for i in 0..self.n {
+            j.set(i, i, -2.0 * self.coeff);
+            if i > 0 {
+                j.set(i, i - 1, self.coeff);
+            }
+            if i + 1 < self.n {
+                j.set(i, i + 1, self.coeff);
+            }
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn linear_heat_equation_matches_exact_decay_and_is_order_five() {
+    let n = 200;
+    let dx = 1.0 / (n + 1) as f64;
+    let sys = Heat {
+        n,
+        coeff: 1.0 / (dx * dx),
+    };
+    // Two modes: a slow one and a stiff one (decays at once).
+    let (k1, k2) = (1.0, 150.0);
+    let mode = |k: f64, i: usize| (k * std::f64::consts::PI * (i + 1) as f64 * dx).sin();
+    let mu = |k: f64| 4.0 / (dx * dx) * (k * std::f64::consts::PI * dx / 2.0).sin().powi(2);
+    let y0: Vec<f64> = (0..n).map(|i| mode(k1, i) + mode(k2, i)).collect();
+    let t_end = 0.1;
+    let exact: Vec<f64> = (0..n)
+        .map(|i| (-mu(k1) * t_end).exp() * mode(k1, i) + (-mu(k2) * t_end).exp() * mode(k2, i))
+        .collect();
+    let mut errors = vec![];
+    for rtol in [1e-5, 1e-7, 1e-9] {
+        let (y, stats) = integrate(&sys, &y0, t_end, rtol, vec![rtol * 1e-2]);
+        let err = y
+            .iter()
+            .zip(&exact)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        println!(
+            "heat rtol {rtol:e}: max error {err:.2e}, {} steps",
+            stats.steps
+        );
+        errors.push((err, stats.steps));
+        assert!(
+            err < 100.0 * rtol * (-mu(k1) * t_end).exp(),
+            "rtol {rtol}: {err}"
+        );
+    }
+    // Error against steps: for an order-5 method, log(err)/log(steps)
+    // between successive tolerances is about -5 (allow -3.5 to -7).
+    for w in errors.windows(2) {
+        let slope = (w[1].0 / w[0].0).ln() / (w[1].1 as f64 / w[0].1 as f64).ln();
+        println!("observed order {:.2}", -slope);
+        assert!(slope < -3.5 && slope > -7.5, "slope {slope}");
+    }
+}
+
+/// Dense output: the collocation polynomial reproduces a cubic solution
+/// (y''' constant) exactly inside a step.
+struct Cubic;
+
+impl OdeSystem for Cubic {
+    fn dim(&self) -> usize {
+        1
+    }
+    fn bandwidth(&self) -> Bandwidth {
+        Bandwidth { lower: 0, upper: 0 }
+    }
+    fn rhs(&self, t: f64, _y: &[f64], dy: &mut [f64]) -> Result<(), DomainError> {
+        dy[0] = 3.0 * t * t - 2.0 * t + 0.5;
+        Ok(())
+    }
+    fn jacobian(&self, _t: f64, _y: &[f64], _j: &mut BandMatrix<f64>) -> Result<(), DomainError> {
+        Ok(())
+    }
+}
+
+#[test]
+fn dense_output_is_exact_for_polynomials_of_degree_three() {
+    let opts = RadauOptions {
+        rtol: 1e-6,
+        atol: vec![1e-6],
+        h_initial: Some(0.3),
+        ..Default::default()
+    };
+    let mut ode = Radau5::new(&Cubic, 0.0, &[1.0], 2.0, opts).unwrap();
+    let exact = |t: f64| t * t * t - t * t + 0.5 * t + 1.0;
+    while ode.step().unwrap() {
+        let (a, b) = (ode.t_prev(), ode.t());
+        let mut out = [0.0];
+        for k in 0..=10 {
+            let t = a + (b - a) * k as f64 / 10.0;
+            ode.dense_output(t, &mut out);
+            assert!(
+                (out[0] - exact(t)).abs() < 1e-12,
+                "t = {t}: {} vs {}",
+                out[0],
+                exact(t)
+            );
+        }
+    }
+}
