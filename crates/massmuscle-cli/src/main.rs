@@ -26,7 +26,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run one simulation and report its maximum strain rate.
-    Simulate(SimulateArgs),
+    Simulate(Box<SimulateArgs>),
     /// Reproduce the whole study: simulations I and II over scale x
     /// activation x fibre, Figure S1, tables, figures and a report.
     Study(study_cmd::StudyArgs),
@@ -49,34 +49,34 @@ pub struct SimulationFlags {
     #[arg(long, allow_hyphen_values = true)]
     epsdot0: Option<f64>,
     /// Custom force-velocity curvature k (> 0); overrides the preset.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     curvature: Option<f64>,
     /// Activation q in (0, 1] [default: 1.0].
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     activation: Option<f64>,
     /// Linear scale factor of the rat plantaris (1 = 1.05 g, 25 = 16.33 kg) [default: 1].
-    #[arg(long, conflicts_with = "mass")]
+    #[arg(long, conflicts_with = "mass", allow_hyphen_values = true)]
     scale: Option<f64>,
     /// Muscle mass in kg (solves for the scale factor) instead of --scale.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     mass: Option<f64>,
     /// Number of point masses N >= 2, the fixed one included [default: 16].
     #[arg(long)]
     masses: Option<usize>,
     /// External force as a fraction of F0 [default: 0.01].
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     load: Option<f64>,
     /// Relative tolerance.
-    #[arg(long, help = format!("Relative tolerance [default: {DEFAULT_RTOL:e}; peak strain rate accurate to < 1e-6 relative]"))]
+    #[arg(long, help = format!("Relative tolerance [default: {DEFAULT_RTOL:e}; peak strain rate accurate to < 1e-6 relative]"), allow_hyphen_values = true)]
     rtol: Option<f64>,
     /// Absolute tolerance.
-    #[arg(long, help = format!("Absolute tolerance, dimensionless: times L0 for positions, L0 |epsdot0| for velocities [default: {DEFAULT_ATOL:e}]"))]
+    #[arg(long, help = format!("Absolute tolerance, dimensionless: times L0 for positions, L0 |epsdot0| for velocities [default: {DEFAULT_ATOL:e}]"), allow_hyphen_values = true)]
     atol: Option<f64>,
     /// Integrate to exactly T seconds instead of the stop rules; the peak is the extremum over [0, T].
-    #[arg(long, value_name = "T")]
+    #[arg(long, value_name = "T", allow_hyphen_values = true)]
     t_end: Option<f64>,
     /// Give up at this time, s [default: 100 / |epsdot0|].
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     time_limit: Option<f64>,
     /// Stop when any segment strain reaches this value [default: -0.5].
     #[arg(long, allow_hyphen_values = true)]
@@ -212,8 +212,12 @@ fn main() -> ExitCode {
             eprintln!("error: {e}");
             match e {
                 Error::Config(_) => ExitCode::from(2),
-                Error::Simulation(_) => {
-                    eprintln!("hint: loosen --strain-limit or shorten --t-end if a segment collapses; tighten --rtol if the solver fails");
+                Error::Simulation(s) => {
+                    if s.message.contains("collapsed") {
+                        eprintln!("hint: the muscle shortened to zero length; stop earlier (a shorter --t-end, or the default stop rules with --strain-limit)");
+                    } else {
+                        eprintln!("hint: tighten --rtol or raise --max-steps");
+                    }
                     ExitCode::from(1)
                 }
                 Error::Io { .. } | Error::Other(_) => ExitCode::from(1),

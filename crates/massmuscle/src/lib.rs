@@ -16,6 +16,9 @@
 //! [`study`] (grids and sweeps) -> [`output`] (files and figures).
 
 #![warn(missing_docs)]
+// Index loops in the numerical kernels mirror the formulas they implement
+// (several arrays indexed together); iterator chains would hide that.
+#![allow(clippy::needless_range_loop)]
 
 pub mod config;
 pub mod error;

@@ -21,6 +21,7 @@ pub fn summary_json(outcome: &Outcome, wall_seconds: f64) -> Value {
         "length_at_peak": outcome.length_at_peak,
         "prestretch": outcome.prestretch,
         "prestretch_residual": outcome.prestretch_residual,
+        "massless_strain_rate": plan.muscle.massless_strain_rate(outcome.prestretch.unwrap_or(0.0)),
         "stop_reason": outcome.stop_reason,
         "t_final": outcome.t_final,
         "units": {

@@ -535,7 +535,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
                 last = true;
             }
             let h = self.h;
-            if !(h > 10.0 * UROUND * self.t.abs()) || h < 1e-300 {
+            if h.is_nan() || h <= 10.0 * UROUND * self.t.abs() || h < 1e-300 {
                 return Err(SolverError::StepSizeTooSmall {
                     t: self.t,
                     h,
@@ -869,7 +869,7 @@ mod tests {
         // Published values (Hairer and Wanner IV.8).
         assert!((tab.gamma - 3.637834252744496).abs() < 1e-13);
         assert!((tab.alpha - 2.681082873627752).abs() < 1e-13);
-        assert!((tab.beta - 3.050430199247410).abs() < 1e-13);
+        assert!((tab.beta - 3.05043019924741).abs() < 1e-13);
         let s6 = 6.0f64.sqrt();
         let dd = [
             -(13.0 + 7.0 * s6) / 3.0,
