@@ -1,1 +1,343 @@
-//! Figures (SVG and PNG) with plotters and a bundled font.
+//! Figures as SVG and PNG with plotters. PNG text is rendered with a
+//! bundled DejaVu Sans (registered once, see `assets/`), so no system font
+//! or fontconfig is needed.
+
+use crate::error::Error;
+use crate::model::Chain;
+use crate::protocol::Trajectory;
+use crate::study::PointResult;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::Path;
+use std::sync::Once;
+
+static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+const FAMILY: &str = "sans-serif";
+
+fn register_font() {
+    REGISTER.call_once(|| {
+        // The bundled file is valid TrueType; a failure here is a packaging bug.
+        if plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_err() {
+            panic!("the bundled DejaVu Sans is not a valid font: a packaging bug");
+        }
+    });
+}
+
+fn err(e: impl std::fmt::Display) -> Error {
+    Error::Other(format!("drawing a figure failed: {e}"))
+}
+
+/// Colour `k` of `n` along a blue-to-red ramp.
+fn ramp(k: usize, n: usize) -> RGBColor {
+    let f = if n <= 1 {
+        0.0
+    } else {
+        k as f64 / (n - 1) as f64
+    };
+    let (r, g, b) = HSLColor(0.66 * (1.0 - f), 0.85, 0.42).rgb();
+    RGBColor(r, g, b)
+}
+
+fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-12 * hi.abs().max(1.0));
+    (lo - pad, hi + pad)
+}
+
+/// Draws the same figure (`$draw` applied to a root area) to `stem.svg`
+/// and `stem.png`.
+macro_rules! render_both {
+    ($stem:expr, $size:expr, |$root:ident| $draw:expr) => {{
+        register_font();
+        let svg = $stem.with_extension("svg");
+        {
+            let $root = SVGBackend::new(&svg, $size).into_drawing_area();
+            $root.fill(&WHITE).map_err(err)?;
+            $draw?;
+            $root.present().map_err(err)?;
+        }
+        let png = $stem.with_extension("png");
+        let $root = BitMapBackend::new(&png, $size).into_drawing_area();
+        $root.fill(&WHITE).map_err(err)?;
+        $draw?;
+        $root.present().map_err(err)
+    }};
+}
+
+/// The series of one Figure S1 panel: per moving mass, `(t, value)` points.
+type PanelSeries = Vec<Vec<(f64, f64)>>;
+
+struct FigureS1Data {
+    panels: [(String, PanelSeries); 3],
+    title: String,
+}
+
+fn figure_s1_data(chain: &Chain, traj: &Trajectory, title: &str) -> FigureS1Data {
+    let masses = chain.masses;
+    let mut disp = vec![vec![]; masses - 1];
+    let mut vel = vec![vec![]; masses - 1];
+    let mut acc = vec![vec![]; masses - 1];
+    let y0 = traj.state(0).to_vec();
+    for k in 0..traj.len() {
+        let t_ms = traj.t[k] * 1e3;
+        let (y, dy) = (traj.state(k), traj.derivative(k));
+        for p in 0..masses - 1 {
+            disp[p].push((t_ms, (y[2 * p] - y0[2 * p]) * 1e3));
+            vel[p].push((t_ms, y[2 * p + 1]));
+            acc[p].push((t_ms, dy[2 * p + 1]));
+        }
+    }
+    FigureS1Data {
+        panels: [
+            ("displacement (mm)".into(), disp),
+            ("velocity (m/s)".into(), vel),
+            ("acceleration (m/s²)".into(), acc),
+        ],
+        title: title.into(),
+    }
+}
+
+fn draw_figure_s1<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    data: &FigureS1Data,
+) -> Result<(), Error>
+where
+    DB::ErrorType: 'static,
+{
+    let root = root.titled(&data.title, (FAMILY, 22)).map_err(err)?;
+    let rows = root.split_evenly((3, 1));
+    let t_max = data.panels[0].1[0].last().map_or(1.0, |p| p.0);
+    for (panel, (area, (label, series))) in rows.iter().zip(&data.panels).enumerate() {
+        let (mut lo, mut hi) = bounds(series.iter().flatten().map(|p| p.1));
+        let mut label = label.clone();
+        if panel == 2 {
+            // The first instants carry an acceleration spike (the free end
+            // starts against the full isometric force) that would flatten
+            // the rest: scale to what follows and say so.
+            let (full_lo, full_hi) = (lo, hi);
+            (lo, hi) = bounds(
+                series
+                    .iter()
+                    .flatten()
+                    .filter(|p| p.0 > 0.02 * t_max)
+                    .map(|p| p.1),
+            );
+            if full_lo < lo || full_hi > hi {
+                label = format!("{label}, clipped (extremes {full_lo:.3e}, {full_hi:.3e})");
+            }
+        }
+        let mut chart = ChartBuilder::on(area)
+            .margin(8)
+            .x_label_area_size(40)
+            .y_label_area_size(80)
+            .build_cartesian_2d(0.0..t_max, lo..hi)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("time (ms)")
+            .y_desc(label.as_str())
+            .label_style((FAMILY, 14))
+            .axis_desc_style((FAMILY, 16))
+            .light_line_style(WHITE.mix(0.0))
+            .draw()
+            .map_err(err)?;
+        let n = series.len();
+        for (p, points) in series.iter().enumerate() {
+            let color = ramp(p, n);
+            if p + 1 == n {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        points.iter().copied(),
+                        8,
+                        5,
+                        color.stroke_width(2),
+                    ))
+                    .map_err(err)?
+                    .label(format!("mass {} (free end, dashed)", p + 2))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                    });
+            } else {
+                let s = chart
+                    .draw_series(LineSeries::new(
+                        points.iter().copied(),
+                        color.stroke_width(1),
+                    ))
+                    .map_err(err)?;
+                if p == 0 {
+                    s.label("mass 2 (next to the fixed mass)")
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+                }
+            }
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FAMILY, 13))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK.mix(0.3))
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// `figure_s1.svg` and `figure_s1.png`: displacement, velocity and
+/// acceleration of every moving mass against time, the last mass dashed.
+pub fn figure_s1(dir: &Path, chain: &Chain, traj: &Trajectory, title: &str) -> Result<(), Error> {
+    let data = figure_s1_data(chain, traj, title);
+    render_both!(dir.join("figure_s1"), (1000, 1200), |root| draw_figure_s1(
+        &root, &data
+    ))
+}
+
+/// One curve of the strain-rate figure: activation, then `(mass, ratio, ok)`.
+type Curve = (String, Vec<(f64, f64, bool)>);
+
+struct PanelData {
+    title: String,
+    curves: Vec<Curve>,
+}
+
+fn draw_strain_rate_panels<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    panels: &[PanelData],
+    note: &str,
+) -> Result<(), Error>
+where
+    DB::ErrorType: 'static,
+{
+    let root = root
+        .titled(
+            "Maximum strain rate / epsdot0 against muscle mass (ratio 1 = massless)",
+            (FAMILY, 22),
+        )
+        .map_err(err)?;
+    let (main, foot) = root.split_vertically(root.dim_in_pixel().1 - 30);
+    foot.draw(&Text::new(note, (10, 5), (FAMILY, 14)))
+        .map_err(err)?;
+    let cells = main.split_evenly((2, 2));
+    let all = panels
+        .iter()
+        .flat_map(|p| p.curves.iter().flat_map(|c| c.1.iter()));
+    let (m_lo, m_hi) = all.clone().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
+        (a.min(p.0), b.max(p.0))
+    });
+    let (y_lo, y_hi) = bounds(all.map(|p| p.1));
+    for (area, panel) in cells.iter().zip(panels) {
+        let mut chart = ChartBuilder::on(area)
+            .caption(&panel.title, (FAMILY, 17))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d((m_lo * 0.8..m_hi * 1.25).log_scale(), y_lo..y_hi)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("muscle mass (kg, log scale)")
+            .y_desc("epsdot_max / epsdot0")
+            .label_style((FAMILY, 13))
+            .axis_desc_style((FAMILY, 14))
+            .draw()
+            .map_err(err)?;
+        let n = panel.curves.len();
+        for (k, (label, points)) in panel.curves.iter().enumerate() {
+            let color = ramp(k, n);
+            chart
+                .draw_series(LineSeries::new(
+                    points.iter().map(|p| (p.0, p.1)),
+                    color.stroke_width(2),
+                ))
+                .map_err(err)?
+                .label(format!("q = {label}"))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+            chart
+                .draw_series(
+                    points
+                        .iter()
+                        .filter(|p| !p.2)
+                        .map(|p| Cross::new((p.0, p.1), 4, color.stroke_width(1))),
+                )
+                .map_err(err)?;
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FAMILY, 11))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK.mix(0.3))
+            .position(SeriesLabelPosition::LowerLeft)
+            .draw()
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// `strain_rate_vs_mass.svg` and `.png`: the ratio against muscle mass, one
+/// curve per activation, a panel per fibre type and simulation. Points whose
+/// status is not `ok` are marked with a cross.
+pub fn strain_rate_vs_mass(dir: &Path, results: &[PointResult]) -> Result<(), Error> {
+    let coord = |r: &PointResult, key: &str| {
+        r.coordinates
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.clone())
+    };
+    let mut panels = vec![];
+    for sim in ["I", "II"] {
+        for fibre in ["slow", "fast"] {
+            let mut activations: Vec<String> = vec![];
+            for r in results
+                .iter()
+                .filter(|r| r.simulation == sim && coord(r, "fibre").as_deref() == Some(fibre))
+            {
+                if let Some(a) = coord(r, "activation") {
+                    if !activations.contains(&a) {
+                        activations.push(a);
+                    }
+                }
+            }
+            let curves = activations
+                .iter()
+                .map(|a| {
+                    let mut pts: Vec<(f64, f64, bool)> = results
+                        .iter()
+                        .filter(|r| {
+                            r.simulation == sim
+                                && coord(r, "fibre").as_deref() == Some(fibre)
+                                && coord(r, "activation").as_ref() == Some(a)
+                        })
+                        .filter_map(|r| {
+                            r.max_strain_rate_ratio
+                                .map(|y| (r.mass_kg, y, r.status == "ok"))
+                        })
+                        .collect();
+                    pts.sort_by(|p, q| p.0.total_cmp(&q.0));
+                    (a.clone(), pts)
+                })
+                .collect();
+            let name = if sim == "I" {
+                "I: isotonic from L0"
+            } else {
+                "II: prestretched, peak at L0"
+            };
+            panels.push(PanelData {
+                title: format!("{fibre} fibres, simulation {name}"),
+                curves,
+            });
+        }
+    }
+    let note = "x: point not 'ok' (I: strain limit reached before the peak; II: no prestretch in (0, 0.5] reaches L0 - best found shown)";
+    render_both!(dir.join("strain_rate_vs_mass"), (1400, 1050), |root| {
+        draw_strain_rate_panels(&root, &panels, note)
+    })
+}

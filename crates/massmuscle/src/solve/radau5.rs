@@ -13,7 +13,7 @@
 use super::banded::{BandLu, BandMatrix};
 use super::{DomainError, OdeSystem, SolverError};
 use num_complex::Complex64;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 const UROUND: f64 = f64::EPSILON;
 
@@ -72,7 +72,7 @@ impl Default for RadauOptions {
 }
 
 /// Counters a numerical analyst asks for.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SolverStats {
     /// Accepted steps.
     pub steps: usize,

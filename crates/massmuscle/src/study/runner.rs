@@ -1,0 +1,394 @@
+//! Running a sweep: in parallel on a rayon pool, each finished point
+//! appended to `results.jsonl` at once (so a kill loses nothing finished),
+//! resumable, and written out as a table sorted by the spec's order (so the
+//! output does not depend on the number of threads).
+
+use super::spec::{describe, value_text, SweepPoint, SweepSpec};
+use crate::config::ProtocolKind;
+use crate::error::{ConfigError, Error};
+use crate::output::{write_atomic, SIGN_CONVENTION};
+use crate::protocol::{simulate, Status};
+use crate::solve::SolverStats;
+use serde::{Deserialize, Serialize};
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// The journal of finished points.
+pub const JOURNAL: &str = "results.jsonl";
+/// The copy of the spec that produced a folder.
+pub const SPEC_COPY: &str = "spec.toml";
+
+/// The result of one point, as journalled and tabulated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PointResult {
+    /// Position in the spec's order.
+    pub index: usize,
+    /// Values of the swept keys, as text.
+    pub coordinates: Vec<(String, String)>,
+    /// Muscle mass, kg.
+    pub mass_kg: f64,
+    /// `I` (isotonic) or `II` (prestretch).
+    pub simulation: String,
+    /// Initial strain of simulation II.
+    pub prestretch: Option<f64>,
+    /// Most negative muscle strain rate, 1/s.
+    pub max_strain_rate: Option<f64>,
+    /// `max_strain_rate / epsdot0`.
+    pub max_strain_rate_ratio: Option<f64>,
+    /// Time of the peak, s.
+    pub t_peak: Option<f64>,
+    /// L/L0 at the peak.
+    pub length_at_peak: Option<f64>,
+    /// `ok`, `peak_not_interior`, `no_shortening`, `unreachable` or `failed`.
+    pub status: String,
+    /// Why a point failed, or a note on an unusual status.
+    pub message: String,
+    /// Solver counters of the point.
+    pub stats: SolverStats,
+    /// Wall time of the point, s.
+    pub wall_seconds: f64,
+}
+
+/// How to run a sweep.
+#[derive(Debug, Clone, Default)]
+pub struct SweepOptions {
+    /// Worker threads (`None`: one per core).
+    pub jobs: Option<usize>,
+    /// Discard results of a different spec found in the folder.
+    pub force: bool,
+    /// File name of the final table (`sweep.csv`, or `study.csv`).
+    pub table_name: String,
+}
+
+/// What a sweep did.
+#[derive(Debug, Clone)]
+pub struct SweepReport {
+    /// Every point's result, in spec order.
+    pub results: Vec<PointResult>,
+    /// Points computed in this run.
+    pub computed: usize,
+    /// Points found already done in the folder.
+    pub resumed: usize,
+    /// Wall time of this run, s.
+    pub wall_seconds: f64,
+    /// Threads used.
+    pub jobs: usize,
+    /// Path of the table.
+    pub table: PathBuf,
+}
+
+fn run_point(point: &SweepPoint) -> PointResult {
+    let start = Instant::now();
+    let plan = &point.plan;
+    let simulation = match plan.protocol {
+        ProtocolKind::Isotonic => "I",
+        ProtocolKind::Prestretch => "II",
+    };
+    let outcome = std::panic::catch_unwind(|| simulate(plan, false));
+    let mut result = PointResult {
+        index: point.index,
+        coordinates: point
+            .coordinates
+            .iter()
+            .map(|(k, v)| (k.clone(), value_text(v)))
+            .collect(),
+        mass_kg: plan.muscle.mass(),
+        simulation: simulation.into(),
+        prestretch: None,
+        max_strain_rate: None,
+        max_strain_rate_ratio: None,
+        t_peak: None,
+        length_at_peak: None,
+        status: "failed".into(),
+        message: String::new(),
+        stats: SolverStats::default(),
+        wall_seconds: 0.0,
+    };
+    match outcome {
+        Ok(Ok(o)) => {
+            result.prestretch = o.prestretch;
+            result.max_strain_rate = Some(o.max_strain_rate);
+            result.max_strain_rate_ratio = Some(o.max_strain_rate_ratio);
+            result.t_peak = Some(o.t_peak);
+            result.length_at_peak = Some(o.length_at_peak);
+            result.status = o.status.as_str().into();
+            result.stats = o.stats;
+            result.message = match o.status {
+                Status::Ok => String::new(),
+                Status::PeakNotInterior => format!("no interior peak before the run stopped ({:?})", o.stop_reason),
+                Status::NoShortening => "the free end never moved towards the fixed end".into(),
+                Status::Unreachable => format!(
+                    "no prestretch in (0, 0.5] puts the peak at L0; best found has L/L0 - 1 = {:.3e}",
+                    o.prestretch_residual.unwrap_or(f64::NAN)
+                ),
+            };
+        }
+        Ok(Err(e)) => result.message = e.to_string(),
+        Err(_) => result.message = "internal error (panic) while simulating this point".into(),
+    }
+    result.wall_seconds = start.elapsed().as_secs_f64();
+    result
+}
+
+/// Reads the journal, keeping the well-formed records that belong to
+/// `spec`; a torn last line (a kill mid-write) is cut off the file.
+fn load_journal(path: &Path, spec: &SweepSpec) -> Result<Vec<Option<PointResult>>, Error> {
+    let mut done: Vec<Option<PointResult>> = vec![None; spec.points.len()];
+    let Ok(file) = std::fs::File::open(path) else {
+        return Ok(done);
+    };
+    let mut good_bytes = 0u64;
+    let mut reader = std::io::BufReader::new(file);
+    let mut line = String::new();
+    loop {
+        line.clear();
+        let n = reader
+            .read_line(&mut line)
+            .map_err(|e| Error::io(path, e))?;
+        if n == 0 || !line.ends_with('\n') {
+            break;
+        }
+        match serde_json::from_str::<PointResult>(&line) {
+            Ok(r) if r.index < done.len() => {
+                let idx = r.index;
+                done[idx] = Some(r);
+                good_bytes += n as u64;
+            }
+            _ => break,
+        }
+    }
+    let len = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
+    if len != good_bytes {
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(|e| Error::io(path, e))?;
+        f.set_len(good_bytes).map_err(|e| Error::io(path, e))?;
+    }
+    Ok(done)
+}
+
+/// Runs (or resumes) `spec` into `dir`. `progress(done, total)` is called
+/// after each point.
+pub fn run_sweep(
+    spec: &SweepSpec,
+    spec_text: &str,
+    dir: &Path,
+    opts: &SweepOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<SweepReport, Error> {
+    let start = Instant::now();
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let spec_copy = dir.join(SPEC_COPY);
+    let journal_path = dir.join(JOURNAL);
+    if let Ok(previous) = std::fs::read_to_string(&spec_copy) {
+        let same = SweepSpec::parse(&previous)
+            .map(|p| p.canonical() == spec.canonical())
+            .unwrap_or(false);
+        if !same {
+            if !opts.force {
+                return Err(ConfigError::new(
+                    "out",
+                    dir.display(),
+                    "a folder that is empty or holds results of this same spec (use --force to discard the old results)",
+                )
+                .into());
+            }
+            let _ = std::fs::remove_file(&journal_path);
+        }
+    }
+    write_atomic(&spec_copy, spec_text.as_bytes())?;
+    let mut done = load_journal(&journal_path, spec)?;
+    let resumed = done.iter().filter(|d| d.is_some()).count();
+    let todo: Vec<&SweepPoint> = spec
+        .points
+        .iter()
+        .filter(|p| done[p.index].is_none())
+        .collect();
+
+    let journal = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&journal_path)
+        .map_err(|e| Error::io(&journal_path, e))?;
+    let journal = Mutex::new((
+        journal,
+        resumed,
+        Vec::<PointResult>::new(),
+        None::<std::io::Error>,
+    ));
+    let total = spec.points.len();
+    progress(resumed, total);
+    let jobs = opts
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .map_err(|e| Error::Other(format!("cannot start {jobs} worker threads: {e}")))?;
+    pool.install(|| {
+        use rayon::prelude::*;
+        todo.par_iter().with_max_len(1).for_each(|point| {
+            let result = run_point(point);
+            let line = serde_json::to_string(&result).expect("JSON of plain values") + "\n";
+            let mut guard = journal.lock().unwrap_or_else(|p| p.into_inner());
+            let (file, count, fresh, failure) = &mut *guard;
+            if failure.is_none() {
+                if let Err(e) = file.write_all(line.as_bytes()).and_then(|_| file.flush()) {
+                    *failure = Some(e);
+                }
+            }
+            *count += 1;
+            fresh.push(result);
+            progress(*count, total);
+        });
+    });
+    let (file, _, fresh, failure) = journal.into_inner().unwrap_or_else(|p| p.into_inner());
+    if let Some(e) = failure {
+        return Err(Error::io(&journal_path, e));
+    }
+    file.sync_all().map_err(|e| Error::io(&journal_path, e))?;
+    let computed = fresh.len();
+    for r in fresh {
+        let idx = r.index;
+        done[idx] = Some(r);
+    }
+    let results: Vec<PointResult> = done
+        .into_iter()
+        .map(|r| r.expect("every point ran"))
+        .collect();
+    let table = dir.join(if opts.table_name.is_empty() {
+        "sweep.csv"
+    } else {
+        &opts.table_name
+    });
+    write_atomic(&table, results_csv(spec, &results).as_bytes())?;
+    let wall_seconds = start.elapsed().as_secs_f64();
+    let manifest = manifest_json(spec, &results, computed, resumed, wall_seconds, jobs);
+    write_atomic(
+        &dir.join("sweep.json"),
+        serde_json::to_string_pretty(&manifest)
+            .expect("JSON")
+            .as_bytes(),
+    )?;
+    Ok(SweepReport {
+        results,
+        computed,
+        resumed,
+        wall_seconds,
+        jobs,
+        table,
+    })
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.filter(|v| v.is_finite())
+        .map(|v| format!("{v}"))
+        .unwrap_or_default()
+}
+
+/// The table: one column per swept key (the protocol appears as the
+/// `simulation` column, I or II), then the metrics.
+pub fn results_csv(spec: &SweepSpec, results: &[PointResult]) -> String {
+    let keys: Vec<&str> = spec
+        .swept
+        .iter()
+        .map(|(k, _)| k.as_str())
+        .filter(|k| *k != "protocol")
+        .collect();
+    let mut out = format!(
+        "# massmuscle {}: units: mass_kg kg; max_strain_rate 1/s; max_strain_rate_ratio 1 (max_strain_rate / epsdot0); \
+         t_peak s; length_at_peak L/L0; prestretch strain; simulation I = isotonic from L0, II = prestretched; {SIGN_CONVENTION}\n",
+        crate::VERSION
+    );
+    let mut header: Vec<&str> = keys.clone();
+    header.extend([
+        "mass_kg",
+        "simulation",
+        "prestretch",
+        "max_strain_rate",
+        "max_strain_rate_ratio",
+        "t_peak",
+        "length_at_peak",
+        "status",
+        "message",
+    ]);
+    out.push_str(&header.join(","));
+    out.push('\n');
+    for r in results {
+        let mut cells: Vec<String> = r
+            .coordinates
+            .iter()
+            .filter(|(k, _)| k != "protocol")
+            .map(|(_, v)| csv_field(v))
+            .collect();
+        cells.extend([
+            format!("{}", r.mass_kg),
+            r.simulation.clone(),
+            opt(r.prestretch),
+            opt(r.max_strain_rate),
+            opt(r.max_strain_rate_ratio),
+            opt(r.t_peak),
+            opt(r.length_at_peak),
+            r.status.clone(),
+            csv_field(&r.message),
+        ]);
+        out.push_str(&cells.join(","));
+        out.push('\n');
+    }
+    out
+}
+
+fn manifest_json(
+    spec: &SweepSpec,
+    results: &[PointResult],
+    computed: usize,
+    resumed: usize,
+    wall: f64,
+    jobs: usize,
+) -> serde_json::Value {
+    let mut totals = SolverStats::default();
+    let mut statuses = std::collections::BTreeMap::<String, usize>::new();
+    for r in results {
+        totals.accumulate(&r.stats);
+        *statuses.entry(r.status.clone()).or_default() += 1;
+    }
+    let failed: Vec<String> = results
+        .iter()
+        .filter(|r| r.status == "failed")
+        .map(|r| {
+            let coords: Vec<(String, toml::Value)> = r
+                .coordinates
+                .iter()
+                .map(|(k, v)| (k.clone(), toml::Value::String(v.clone())))
+                .collect();
+            format!("{}: {}", describe(&coords), r.message)
+        })
+        .collect();
+    serde_json::json!({
+        "program": "massmuscle",
+        "version": crate::VERSION,
+        "points": results.len(),
+        "computed_this_run": computed,
+        "resumed": resumed,
+        "jobs": jobs,
+        "wall_seconds": wall,
+        "cpu_seconds_points": results.iter().map(|r| r.wall_seconds).sum::<f64>(),
+        "statuses": statuses,
+        "failed": failed,
+        "solver_totals": totals,
+        "spec_canonical": spec.canonical(),
+    })
+}

@@ -1,0 +1,254 @@
+//! Sweep specs: parsing, validation of every point before any runs, and
+//! the points themselves.
+
+use crate::config::{SimulationConfig, SimulationPlan};
+use crate::error::ConfigError;
+use toml::{Table, Value};
+
+/// One point of a sweep: its index in spec order, the values of the swept
+/// keys, and its validated plan.
+#[derive(Debug, Clone)]
+pub struct SweepPoint {
+    /// Position in the spec's order.
+    pub index: usize,
+    /// `(key, value)` of each swept key, in spec order.
+    pub coordinates: Vec<(String, Value)>,
+    /// The plan of this point.
+    pub plan: SimulationPlan,
+}
+
+/// A parsed and validated sweep.
+#[derive(Debug, Clone)]
+pub struct SweepSpec {
+    /// The keys that vary, in order (first slowest).
+    pub swept: Vec<(String, Vec<Value>)>,
+    /// The keys that hold for every point.
+    pub fixed: Table,
+    /// Every point, in order.
+    pub points: Vec<SweepPoint>,
+}
+
+fn spec_error(key: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError {
+    ConfigError::new(key, value, allowed)
+}
+
+/// Expands `{start, stop, step}` into its values (inclusive of `stop` up to
+/// rounding), rounded to 12 significant digits so that 0.1 steps print as
+/// such.
+fn expand_range(key: &str, table: &Table) -> Result<Vec<Value>, ConfigError> {
+    for k in table.keys() {
+        if !matches!(k.as_str(), "start" | "stop" | "step") {
+            return Err(spec_error(
+                &format!("{key}.{k}"),
+                "(present)",
+                "only start, stop and step in a range",
+            ));
+        }
+    }
+    let get = |name: &str| -> Result<f64, ConfigError> {
+        match table.get(name) {
+            Some(Value::Float(x)) => Ok(*x),
+            Some(Value::Integer(i)) => Ok(*i as f64),
+            Some(other) => Err(spec_error(&format!("{key}.{name}"), other, "a number")),
+            None => Err(spec_error(
+                &format!("{key}.{name}"),
+                "(missing)",
+                "a range needs start, stop and step",
+            )),
+        }
+    };
+    let (start, stop, step) = (get("start")?, get("stop")?, get("step")?);
+    if !(step.is_finite() && step > 0.0) {
+        return Err(spec_error(&format!("{key}.step"), step, "a number > 0"));
+    }
+    if !(start.is_finite() && stop.is_finite() && stop >= start) {
+        return Err(spec_error(
+            &format!("{key}.stop"),
+            stop,
+            "a finite number >= start",
+        ));
+    }
+    let count = ((stop - start) / step + 1e-9).floor() as usize + 1;
+    if count > 100_000 {
+        return Err(spec_error(
+            &format!("{key}.step"),
+            step,
+            "at most 100000 values per range",
+        ));
+    }
+    let integral = [start, stop, step].iter().all(|x| x.fract() == 0.0)
+        && matches!(table.get("start"), Some(Value::Integer(_)));
+    Ok((0..count)
+        .map(|i| {
+            let x = start + i as f64 * step;
+            if integral {
+                Value::Integer(x.round() as i64)
+            } else {
+                Value::Float(format!("{x:.12e}").parse().expect("formatted float"))
+            }
+        })
+        .collect())
+}
+
+impl SweepSpec {
+    /// Parses and validates a spec; every point is resolved, so a bad value
+    /// anywhere is reported before anything runs.
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
+        let table: Table = text.parse().map_err(|e: toml::de::Error| {
+            spec_error(
+                "spec",
+                e.to_string().trim().replace('\n', " | "),
+                "a TOML table of simulation keys",
+            )
+        })?;
+        let mut swept = vec![];
+        let mut fixed = Table::new();
+        for (key, value) in table {
+            match value {
+                Value::Array(values) => {
+                    if values.is_empty() {
+                        return Err(spec_error(&key, "[]", "a non-empty list of values"));
+                    }
+                    swept.push((key, values));
+                }
+                Value::Table(range) => {
+                    let values = expand_range(&key, &range)?;
+                    swept.push((key, values));
+                }
+                scalar => {
+                    fixed.insert(key, scalar);
+                }
+            }
+        }
+        let total: usize = swept.iter().map(|(_, v)| v.len()).product();
+        if total > 10_000_000 {
+            return Err(spec_error("spec", total, "at most 10000000 points"));
+        }
+        let mut points = Vec::with_capacity(total);
+        for index in 0..total {
+            // Mixed radix, last key fastest.
+            let mut rest = index;
+            let mut coords = vec![Value::Boolean(false); swept.len()];
+            for (k, (_, values)) in swept.iter().enumerate().rev() {
+                coords[k] = values[rest % values.len()].clone();
+                rest /= values.len();
+            }
+            let mut t = fixed.clone();
+            let coordinates: Vec<(String, Value)> = swept
+                .iter()
+                .zip(coords)
+                .map(|((key, _), v)| {
+                    t.insert(key.clone(), v.clone());
+                    (key.clone(), v)
+                })
+                .collect();
+            let cfg: SimulationConfig = t.clone().try_into().map_err(|e: toml::de::Error| {
+                let msg = e.to_string();
+                let msg = msg.trim().replace('\n', " | ");
+                spec_error(
+                    "spec",
+                    msg,
+                    "keys of `massmuscle simulate` with values of the right type",
+                )
+            })?;
+            let plan = cfg.resolve().map_err(|mut e| {
+                e.value = format!("{} (at point {})", e.value, describe(&coordinates));
+                e
+            })?;
+            points.push(SweepPoint {
+                index,
+                coordinates,
+                plan,
+            });
+        }
+        Ok(Self {
+            swept,
+            fixed,
+            points,
+        })
+    }
+
+    /// A canonical text of the spec: two specs with the same points have
+    /// the same canonical text (used to refuse mixing results).
+    pub fn canonical(&self) -> String {
+        let mut t = Table::new();
+        for (k, v) in &self.swept {
+            t.insert(k.clone(), Value::Array(v.clone()));
+        }
+        for (k, v) in &self.fixed {
+            t.insert(format!("fixed.{k}"), v.clone());
+        }
+        toml::to_string(&t).unwrap_or_default()
+    }
+}
+
+/// `key=value, ...` for messages.
+pub fn describe(coordinates: &[(String, Value)]) -> String {
+    coordinates
+        .iter()
+        .map(|(k, v)| format!("{k}={}", value_text(v)))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// A value as it appears in a CSV cell.
+pub fn value_text(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_study_spec_has_900_points_in_spec_order() {
+        let spec = SweepSpec::parse(super::super::STUDY_SPEC).unwrap();
+        assert_eq!(spec.points.len(), 2 * 9 * 25 * 2);
+        let first = &spec.points[0];
+        assert_eq!(
+            describe(&first.coordinates),
+            "fibre=slow, activation=0.2, scale=1, protocol=isotonic"
+        );
+        let second = &spec.points[1];
+        assert_eq!(
+            describe(&second.coordinates),
+            "fibre=slow, activation=0.2, scale=1, protocol=prestretch"
+        );
+        let last = spec.points.last().unwrap();
+        assert_eq!(
+            describe(&last.coordinates),
+            "fibre=fast, activation=1.0, scale=25, protocol=prestretch"
+        );
+        assert_eq!(last.plan.muscle.masses, 16);
+        let acts: Vec<String> = spec.swept[1].1.iter().map(value_text).collect();
+        assert_eq!(
+            acts,
+            ["0.2", "0.3", "0.4", "0.5", "0.6", "0.7", "0.8", "0.9", "1.0"]
+        );
+    }
+
+    #[test]
+    fn bad_specs_are_refused_naming_the_key() {
+        let cases = [
+            ("activation = []\n", "activation"),
+            ("speed = [1, 2]\n", "speed"),
+            ("activation = [0.5, 1.5]\n", "activation"),
+            ("scale = { start = 1, stop = 0, step = 1 }\n", "scale.stop"),
+            ("scale = { start = 1, stop = 5, step = 0 }\n", "scale.step"),
+            ("scale = { start = 1, stop = 5 }\n", "scale.step"),
+            (
+                "scale = { start = 1, stop = 5, step = 1, by = 2 }\n",
+                "scale.by",
+            ),
+            ("masses = \"many\"\n", "masses"),
+            ("activation = = 1\n", "line 1"),
+        ];
+        for (text, needle) in cases {
+            let err = SweepSpec::parse(text).unwrap_err();
+            assert!(err.to_string().contains(needle), "{text:?}: {err}");
+        }
+    }
+}
