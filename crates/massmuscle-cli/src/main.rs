@@ -180,6 +180,16 @@ fn simulate(args: &SimulateArgs) -> Result<(), Error> {
             println!("prestretch            {p:.9}");
         }
         println!("status                {}", outcome.status.as_str());
+        match outcome.status {
+            massmuscle::Status::PeakNotInterior => println!(
+                "  (no interior peak: the run stopped by {:?} first; the values are its end. A lower --strain-limit lets it run on)",
+                outcome.stop_reason
+            ),
+            massmuscle::Status::Unreachable => {
+                println!("  (no prestretch in (0, 0.5] puts the peak at L0; the best found is reported)")
+            }
+            _ => {}
+        }
         println!(
             "max strain rate       {:.9e} 1/s (shortening < 0)",
             outcome.max_strain_rate
