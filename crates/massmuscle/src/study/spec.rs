@@ -101,6 +101,11 @@ impl SweepSpec {
                 "a TOML table of simulation keys",
             )
         })?;
+        Self::from_table(table)
+    }
+
+    /// Validates a spec given as a table (from TOML, or from Python).
+    pub fn from_table(table: Table) -> Result<Self, ConfigError> {
         let mut swept = vec![];
         let mut fixed = Table::new();
         for (key, value) in table {
