@@ -118,6 +118,8 @@ pub struct Contraction {
     pub stop_reason: StopReason,
     /// Final time, s.
     pub t_final: f64,
+    /// Final state `[x2, v2, ..., xN, vN]`.
+    pub y_final: Vec<f64>,
     /// Energy accounting.
     pub energy: EnergyBalance,
     /// Solver counters.
@@ -283,6 +285,7 @@ pub fn run_contraction(
         peak: best,
         stop_reason: reason,
         t_final: ode.t(),
+        y_final: y_end.to_vec(),
         energy,
         stats: ode.stats(),
         trajectory: traj,

@@ -63,6 +63,9 @@ pub struct Outcome {
     pub stop_reason: StopReason,
     /// Final time of the (last) integration, s.
     pub t_final: f64,
+    /// Final state of the (last) integration, `[x2, v2, ..., xN, vN]`
+    /// (m, m/s).
+    pub y_final: Vec<f64>,
     /// Energy accounting of the (last) integration.
     pub energy: EnergyBalance,
     /// Solver counters, summed over every integration the protocol ran.
@@ -95,6 +98,7 @@ impl Outcome {
             prestretch_residual: prestretch.map(|_| c.peak.length / l0 - 1.0),
             stop_reason: c.stop_reason,
             t_final: c.t_final,
+            y_final: c.y_final,
             energy: c.energy,
             stats: c.stats,
             integrations: 1,

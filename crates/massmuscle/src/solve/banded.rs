@@ -152,6 +152,12 @@ pub struct SingularMatrix {
 }
 
 /// LU factors of `shift I - J` for a banded `J`, with partial pivoting.
+///
+/// Row `i` of the working matrix is stored contiguously (columns
+/// `i - lower ..= i + upper + lower`), so eliminations and the back
+/// substitution run over slices; the inverted pivots are kept so that the
+/// solve multiplies instead of dividing (a complex division costs several
+/// multiplications).
 #[derive(Debug, Clone)]
 pub struct BandLu<T> {
     n: usize,
@@ -160,6 +166,7 @@ pub struct BandLu<T> {
     upper_u: usize,
     width: usize,
     data: Vec<T>,
+    inv_pivot: Vec<T>,
     pivots: Vec<usize>,
 }
 
@@ -176,45 +183,42 @@ impl<T: Scalar> BandLu<T> {
             upper_u,
             width,
             data: vec![T::zero(); n * width],
+            inv_pivot: vec![T::zero(); n],
             pivots: vec![0; n],
         }
     }
 
+    /// Index of entry `(i, j)`, valid for `j` in `i - lower ..= i + upper_u`.
     #[inline]
     fn at(&self, i: usize, j: usize) -> usize {
-        // Valid for j in i - lower ..= i + upper_u.
         i * self.width + (j + self.lower - i)
     }
 
     /// Forms `shift I - jac` and factorises it in place.
-    pub fn factor_shifted(
-        &mut self,
-        shift: T,
-        jac: &BandMatrix<f64>,
-    ) -> Result<(), SingularMatrix> {
+    pub fn factor_shifted(&mut self, shift: T, jac: &BandMatrix<f64>) -> Result<(), SingularMatrix> {
         assert_eq!(jac.order(), self.n, "matrix order mismatch");
         let (jl, ju) = jac.bandwidths();
-        assert!(jl <= self.lower && ju + self.lower <= self.upper_u + self.lower);
+        assert!(jl <= self.lower && ju <= self.upper_u, "Jacobian band wider than the workspace");
         self.data.iter_mut().for_each(|x| *x = T::zero());
         for i in 0..self.n {
             let lo = i.saturating_sub(jl);
             let hi = (i + ju).min(self.n - 1);
+            let row = i * self.width + self.lower - i;
             for j in lo..=hi {
-                let k = self.at(i, j);
-                self.data[k] = T::from_real(-jac.get(i, j));
+                self.data[row + j] = T::from_real(-jac.get(i, j));
             }
-            let k = self.at(i, i);
-            self.data[k] = self.data[k] + shift;
+            self.data[row + i] = self.data[row + i] + shift;
         }
         self.factor()
     }
 
     fn factor(&mut self) -> Result<(), SingularMatrix> {
-        let n = self.n;
+        let (n, kl, w) = (self.n, self.lower, self.width);
+        let one = T::from_real(1.0);
         for k in 0..n {
-            let last_row = (k + self.lower).min(n - 1);
-            let last_col = (k + self.upper_u).min(n - 1);
-            // Pivot: largest magnitude in column k, rows k..=last_row.
+            let last_row = (k + kl).min(n - 1);
+            let len = (k + self.upper_u).min(n - 1) - k; // columns k+1 ..= k+len
+            // Pivot: largest magnitude in column k (stride w - 1 between rows).
             let mut p = k;
             let mut best = self.data[self.at(k, k)].magnitude();
             for r in k + 1..=last_row {
@@ -229,19 +233,23 @@ impl<T: Scalar> BandLu<T> {
                 return Err(SingularMatrix { column: k });
             }
             if p != k {
-                for j in k..=last_col {
-                    let (a, b) = (self.at(k, j), self.at(p, j));
-                    self.data.swap(a, b);
-                }
+                // Rows k and p over columns k ..= k + len (p > k: disjoint).
+                let (a, b) = (self.at(k, k), self.at(p, k));
+                let (head, tail) = self.data.split_at_mut(b);
+                head[a..=a + len].swap_with_slice(&mut tail[..=len]);
             }
-            let pivot = self.data[self.at(k, k)];
+            let inv = one / self.data[self.at(k, k)];
+            self.inv_pivot[k] = inv;
+            let pivot_row = self.at(k, k);
+            let (head, tail) = self.data.split_at_mut((k + 1) * w);
+            let urow = &head[pivot_row + 1..=pivot_row + len];
             for r in k + 1..=last_row {
-                let ark = self.at(r, k);
-                let l = self.data[ark] / pivot;
-                self.data[ark] = l;
-                for j in k + 1..=last_col {
-                    let (arj, akj) = (self.at(r, j), self.at(k, j));
-                    self.data[arj] = self.data[arj] - l * self.data[akj];
+                // Entry (r, k) relative to the start of row k + 1.
+                let off = (r - k - 1) * w + (k + kl - r);
+                let l = tail[off] * inv;
+                tail[off] = l;
+                for (d, u) in tail[off + 1..=off + len].iter_mut().zip(urow) {
+                    *d = *d - l * *u;
                 }
             }
         }
@@ -250,23 +258,30 @@ impl<T: Scalar> BandLu<T> {
 
     /// Solves `A x = b` in place, `A` being the last matrix factorised.
     pub fn solve(&self, b: &mut [T]) {
-        let n = self.n;
+        let (n, kl, w) = (self.n, self.lower, self.width);
+        assert_eq!(b.len(), n, "right-hand side has the wrong length");
+        // Forward: the row interchanges and multipliers in elimination order.
         for k in 0..n {
             let p = self.pivots[k];
             if p != k {
                 b.swap(k, p);
             }
             let bk = b[k];
-            for r in k + 1..=(k + self.lower).min(n - 1) {
-                b[r] = b[r] - self.data[self.at(r, k)] * bk;
+            let last_row = (k + kl).min(n - 1);
+            for r in k + 1..=last_row {
+                b[r] = b[r] - self.data[r * w + k + kl - r] * bk;
             }
         }
+        // Backward over contiguous rows of U.
         for k in (0..n).rev() {
+            let len = (k + self.upper_u).min(n - 1) - k;
+            let start = k * w + kl;
+            let row = &self.data[start + 1..=start + len];
             let mut acc = b[k];
-            for j in k + 1..=(k + self.upper_u).min(n - 1) {
-                acc = acc - self.data[self.at(k, j)] * b[j];
+            for (u, x) in row.iter().zip(&b[k + 1..=k + len]) {
+                acc = acc - *u * *x;
             }
-            b[k] = acc / self.data[self.at(k, k)];
+            b[k] = acc * self.inv_pivot[k];
         }
     }
 }

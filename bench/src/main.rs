@@ -1,0 +1,233 @@
+//! `massmuscle-bench`: massmuscle against SUNDIALS CVODE on the benchmark
+//! case (the Figure S1 muscle: fast, scale 1, activation 0.2, load 0.01 F0,
+//! t in [0, 0.02] s), same rtol and atol, with the accuracy of each method
+//! against a tight-tolerance reference. Prints JSON lines; `bench/run`
+//! adds scipy, the full study, and writes the table and the plot.
+//!
+//!     massmuscle-bench cases [--masses 16,64,256] [--rtols 1e-7,1e-8,1e-9] [--atol 1e-10] [--min-time 1.0]
+//!     massmuscle-bench memory --masses 4096 --method massmuscle|cvode
+
+mod cvode;
+
+use massmuscle::config::{SimulationConfig, SimulationPlan};
+use massmuscle::model::Chain;
+use serde_json::json;
+use std::time::Instant;
+
+const T_END: f64 = 0.02;
+
+struct Args {
+    masses: Vec<usize>,
+    rtols: Vec<f64>,
+    rtol: f64,
+    atol: f64,
+    min_time: f64,
+    method: String,
+    crosscheck: bool,
+}
+
+fn parse_args(mut it: impl Iterator<Item = String>) -> Result<Args, String> {
+    let mut a = Args {
+        masses: vec![16, 64, 256, 1024, 4096],
+        rtols: vec![1e-8],
+        rtol: 1e-8,
+        atol: 1e-10,
+        min_time: 1.0,
+        method: "massmuscle".into(),
+        crosscheck: true,
+    };
+    while let Some(flag) = it.next() {
+        let mut value = || it.next().ok_or(format!("{flag} needs a value"));
+        match flag.as_str() {
+            "--masses" => {
+                a.masses = value()?
+                    .split(',')
+                    .map(|s| s.parse().map_err(|_| format!("bad N {s:?}")))
+                    .collect::<Result<_, _>>()?
+            }
+            "--rtol" => a.rtol = value()?.parse().map_err(|_| "bad --rtol")?,
+            "--rtols" => {
+                a.rtols = value()?
+                    .split(',')
+                    .map(|s| s.parse().map_err(|_| format!("bad rtol {s:?}")))
+                    .collect::<Result<_, _>>()?
+            }
+            "--atol" => a.atol = value()?.parse().map_err(|_| "bad --atol")?,
+            "--min-time" => a.min_time = value()?.parse().map_err(|_| "bad --min-time")?,
+            "--method" => a.method = value()?,
+            "--no-crosscheck" => a.crosscheck = false,
+            other => return Err(format!("unknown flag {other}")),
+        }
+    }
+    Ok(a)
+}
+
+fn plan(masses: usize, rtol: f64, atol: f64) -> SimulationPlan {
+    SimulationConfig {
+        fibre: Some("fast".into()),
+        scale: Some(1.0),
+        activation: Some(0.2),
+        load: Some(0.01),
+        masses: Some(masses),
+        rtol: Some(rtol),
+        atol: Some(atol),
+        t_end: Some(T_END),
+        ..Default::default()
+    }
+    .resolve()
+    .expect("valid benchmark plan")
+}
+
+/// The absolute tolerances massmuscle derives from `atol` (x: atol L0;
+/// v: atol L0 |epsdot0|), given to CVODE and scipy too.
+fn atol_vector(p: &SimulationPlan) -> Vec<f64> {
+    let (l0, e0) = (p.muscle.optimal_length, p.muscle.fibre.epsdot0.abs());
+    (0..2 * (p.muscle.masses - 1))
+        .map(|i| if i % 2 == 0 { p.solver.atol * l0 } else { p.solver.atol * l0 * e0 })
+        .collect()
+}
+
+struct Measured {
+    wall: f64,
+    repeats: usize,
+    peak_rate: f64,
+    y_end: Vec<f64>,
+    stats: serde_json::Value,
+}
+
+/// Best wall time over repeats filling at least `min_time` seconds.
+fn time_it(min_time: f64, mut f: impl FnMut() -> (f64, Vec<f64>, serde_json::Value)) -> Measured {
+    let start = Instant::now();
+    let mut best = f64::INFINITY;
+    let mut repeats = 0;
+    let mut last = None;
+    while repeats == 0 || (start.elapsed().as_secs_f64() < min_time && repeats < 50) {
+        let t0 = Instant::now();
+        let r = f();
+        best = best.min(t0.elapsed().as_secs_f64());
+        repeats += 1;
+        last = Some(r);
+    }
+    let (peak_rate, y_end, stats) = last.expect("ran once");
+    Measured {
+        wall: best,
+        repeats,
+        peak_rate,
+        y_end,
+        stats,
+    }
+}
+
+fn run_massmuscle(p: &SimulationPlan) -> (f64, Vec<f64>, serde_json::Value) {
+    let o = massmuscle::simulate(p, false).expect("massmuscle run");
+    (o.max_strain_rate, o.y_final, serde_json::to_value(o.stats).expect("JSON"))
+}
+
+fn run_cvode(p: &SimulationPlan, analytic: bool) -> (f64, Vec<f64>, serde_json::Value) {
+    let chain = Chain::new(&p.muscle);
+    let y0 = chain.uniform_state(0.0);
+    let r = cvode::run(&chain, &y0, T_END, p.solver.rtol, &atol_vector(p), analytic).expect("CVODE run");
+    let stats = json!({
+        "steps": r.steps, "rhs_evals": r.rhs_evals, "jacobian_evals": r.jacobian_evals,
+        "lu_decompositions": r.lu_decompositions, "newton_failures": r.newton_failures,
+        "rejected_steps": r.error_test_failures + r.newton_failures,
+    });
+    (r.peak_velocity / p.muscle.optimal_length, r.y_end, stats)
+}
+
+/// Max over components of |y - ref| in units of L0 (positions) and
+/// L0 |epsdot0| (velocities).
+fn state_error(p: &SimulationPlan, y: &[f64], reference: &[f64]) -> f64 {
+    let (l0, e0) = (p.muscle.optimal_length, p.muscle.fibre.epsdot0.abs());
+    y.iter()
+        .zip(reference)
+        .enumerate()
+        .map(|(i, (a, b))| (a - b).abs() / if i % 2 == 0 { l0 } else { l0 * e0 })
+        .fold(0.0, f64::max)
+}
+
+fn cases(args: &Args) {
+    for &n in &args.masses {
+        // Reference: massmuscle at rtol 1e-12, cross-checked against CVODE
+        // at the same tolerance (their difference is printed).
+        let tight = plan(n, 1e-12, 1e-14);
+        let (ref_peak, ref_y, _) = run_massmuscle(&tight);
+        let check = args.crosscheck.then(|| run_cvode(&tight, true));
+        println!(
+            "{}",
+            json!({
+                "tool": "reference", "masses": n, "peak_rate": ref_peak, "rtol": 1e-12,
+                "x_end": ref_y.iter().step_by(2).collect::<Vec<_>>(),
+                "v_end": ref_y.iter().skip(1).step_by(2).collect::<Vec<_>>(),
+                "cvode_peak_rel_diff": check.as_ref().map(|c| (c.0 / ref_peak - 1.0).abs()),
+                "cvode_state_diff": check.as_ref().map(|c| state_error(&tight, &c.1, &ref_y)),
+            })
+        );
+        for &rtol in &args.rtols {
+            // atol keeps its ratio to rtol (1e-2 by default) across the sweep.
+            let atol = args.atol * rtol / args.rtol;
+            let p = plan(n, rtol, atol);
+            let methods: [(&str, Box<dyn Fn() -> (f64, Vec<f64>, serde_json::Value)>); 3] = [
+                ("massmuscle-radau5", Box::new(|| run_massmuscle(&p))),
+                ("cvode-bdf-band-analytic-jac", Box::new(|| run_cvode(&p, true))),
+                ("cvode-bdf-band-dq-jac", Box::new(|| run_cvode(&p, false))),
+            ];
+            for (name, f) in methods.iter() {
+                let m = time_it(args.min_time, f);
+                println!(
+                    "{}",
+                    json!({
+                        "tool": if name.starts_with("cvode") { "cvode" } else { "massmuscle" },
+                        "method": name, "masses": n, "rtol": rtol, "atol": atol,
+                        "wall": m.wall, "repeats": m.repeats, "peak_rate": m.peak_rate,
+                        "peak_error": (m.peak_rate / ref_peak - 1.0).abs(),
+                        "state_error": state_error(&p, &m.y_end, &ref_y),
+                        "stats": m.stats,
+                    })
+                );
+            }
+        }
+    }
+}
+
+/// Peak resident memory of this process (VmHWM), kB.
+fn peak_rss_kb() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+fn memory(args: &Args) {
+    let n = args.masses[0];
+    let p = plan(n, args.rtol, args.atol);
+    let before = peak_rss_kb();
+    let (peak, _, _) = match args.method.as_str() {
+        "cvode" => run_cvode(&p, true),
+        _ => run_massmuscle(&p),
+    };
+    println!(
+        "{}",
+        json!({"tool": "memory", "method": args.method, "masses": n, "peak_rss_kb": peak_rss_kb(),
+               "rss_before_kb": before, "peak_rate": peak})
+    );
+}
+
+fn main() {
+    let mut it = std::env::args().skip(1);
+    let cmd = it.next().unwrap_or_default();
+    let args = match parse_args(it) {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(2);
+        }
+    };
+    match cmd.as_str() {
+        "cases" => cases(&args),
+        "memory" => memory(&args),
+        _ => {
+            eprintln!("usage: massmuscle-bench cases|memory [--masses N,...] [--rtol R] [--atol A] [--min-time S] [--method M]");
+            std::process::exit(2);
+        }
+    }
+}
