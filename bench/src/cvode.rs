@@ -46,7 +46,10 @@ unsafe extern "C" fn rhs(t: f64, y: sun::N_Vector, ydot: sun::N_Vector, ud: *mut
 
 unsafe extern "C" fn root(_t: f64, y: sun::N_Vector, g: *mut f64, ud: *mut c_void) -> c_int {
     let ud = &*(ud as *const UserData);
-    *g = ud.chain.end_acceleration(slice(y, ud.n)).unwrap_or(f64::NAN);
+    *g = ud
+        .chain
+        .end_acceleration(slice(y, ud.n))
+        .unwrap_or(f64::NAN);
     0
 }
 
@@ -85,7 +88,14 @@ fn check(flag: c_int, what: &str) -> Result<(), String> {
 }
 
 /// Integrates `chain` from `y0` over `[0, t_end]`.
-pub fn run(chain: &Chain, y0: &[f64], t_end: f64, rtol: f64, atol: &[f64], analytic_jacobian: bool) -> Result<CvodeRun, String> {
+pub fn run(
+    chain: &Chain,
+    y0: &[f64],
+    t_end: f64,
+    rtol: f64,
+    atol: &[f64],
+    analytic_jacobian: bool,
+) -> Result<CvodeRun, String> {
     let n = y0.len();
     let bw = chain.bandwidth();
     let ud = Box::new(UserData {
@@ -95,7 +105,10 @@ pub fn run(chain: &Chain, y0: &[f64], t_end: f64, rtol: f64, atol: &[f64], analy
     });
     unsafe {
         let mut ctx: sun::SUNContext = std::ptr::null_mut();
-        check(sun::SUNContext_Create(sun::SUN_COMM_NULL, &mut ctx), "SUNContext_Create")?;
+        check(
+            sun::SUNContext_Create(sun::SUN_COMM_NULL, &mut ctx),
+            "SUNContext_Create",
+        )?;
         let y = sun::N_VNew_Serial(n as i64, ctx);
         slice_mut(y, n).copy_from_slice(y0);
         let abstol = sun::N_VNew_Serial(n as i64, ctx);
@@ -105,17 +118,32 @@ pub fn run(chain: &Chain, y0: &[f64], t_end: f64, rtol: f64, atol: &[f64], analy
         let ls = sun::SUNLinSol_Band(y, a, ctx);
         let result = (|| -> Result<CvodeRun, String> {
             check(sun::CVodeInit(mem, Some(rhs), 0.0, y), "CVodeInit")?;
-            check(sun::CVodeSVtolerances(mem, rtol, abstol), "CVodeSVtolerances")?;
-            check(sun::CVodeSetUserData(mem, &*ud as *const UserData as *mut c_void), "CVodeSetUserData")?;
-            check(sun::CVodeSetLinearSolver(mem, ls, a), "CVodeSetLinearSolver")?;
+            check(
+                sun::CVodeSVtolerances(mem, rtol, abstol),
+                "CVodeSVtolerances",
+            )?;
+            check(
+                sun::CVodeSetUserData(mem, &*ud as *const UserData as *mut c_void),
+                "CVodeSetUserData",
+            )?;
+            check(
+                sun::CVodeSetLinearSolver(mem, ls, a),
+                "CVodeSetLinearSolver",
+            )?;
             if analytic_jacobian {
                 check(sun::CVodeSetJacFn(mem, Some(jacobian)), "CVodeSetJacFn")?;
             }
-            check(sun::CVodeSetMaxNumSteps(mem, 50_000_000), "CVodeSetMaxNumSteps")?;
+            check(
+                sun::CVodeSetMaxNumSteps(mem, 50_000_000),
+                "CVodeSetMaxNumSteps",
+            )?;
             check(sun::CVodeSetStopTime(mem, t_end), "CVodeSetStopTime")?;
             check(sun::CVodeRootInit(mem, 1, Some(root)), "CVodeRootInit")?;
             let mut direction: c_int = 1; // minima of the end velocity only
-            check(sun::CVodeSetRootDirection(mem, &mut direction), "CVodeSetRootDirection")?;
+            check(
+                sun::CVodeSetRootDirection(mem, &mut direction),
+                "CVodeSetRootDirection",
+            )?;
             let mut peak = y0[n - 1];
             let mut t = 0.0;
             loop {

@@ -83,7 +83,13 @@ fn plan(masses: usize, rtol: f64, atol: f64) -> SimulationPlan {
 fn atol_vector(p: &SimulationPlan) -> Vec<f64> {
     let (l0, e0) = (p.muscle.optimal_length, p.muscle.fibre.epsdot0.abs());
     (0..2 * (p.muscle.masses - 1))
-        .map(|i| if i % 2 == 0 { p.solver.atol * l0 } else { p.solver.atol * l0 * e0 })
+        .map(|i| {
+            if i % 2 == 0 {
+                p.solver.atol * l0
+            } else {
+                p.solver.atol * l0 * e0
+            }
+        })
         .collect()
 }
 
@@ -119,14 +125,24 @@ fn time_it(min_time: f64, mut f: impl FnMut() -> (f64, Vec<f64>, serde_json::Val
 }
 
 fn run_massmuscle(p: &SimulationPlan) -> (f64, Vec<f64>, serde_json::Value) {
-    let o = massmuscle::simulate(p, false).expect("massmuscle run");
-    (o.max_strain_rate, o.y_final, serde_json::to_value(o.stats).expect("JSON"))
+    // Like CVODE here: no energy quadratures.
+    let p = SimulationPlan {
+        energy: false,
+        ..p.clone()
+    };
+    let o = massmuscle::simulate(&p, false).expect("massmuscle run");
+    (
+        o.max_strain_rate,
+        o.y_final,
+        serde_json::to_value(o.stats).expect("JSON"),
+    )
 }
 
 fn run_cvode(p: &SimulationPlan, analytic: bool) -> (f64, Vec<f64>, serde_json::Value) {
     let chain = Chain::new(&p.muscle);
     let y0 = chain.uniform_state(0.0);
-    let r = cvode::run(&chain, &y0, T_END, p.solver.rtol, &atol_vector(p), analytic).expect("CVODE run");
+    let r = cvode::run(&chain, &y0, T_END, p.solver.rtol, &atol_vector(p), analytic)
+        .expect("CVODE run");
     let stats = json!({
         "steps": r.steps, "rhs_evals": r.rhs_evals, "jacobian_evals": r.jacobian_evals,
         "lu_decompositions": r.lu_decompositions, "newton_failures": r.newton_failures,
@@ -169,7 +185,10 @@ fn cases(args: &Args) {
             let p = plan(n, rtol, atol);
             let methods: [(&str, Box<dyn Fn() -> (f64, Vec<f64>, serde_json::Value)>); 3] = [
                 ("massmuscle-radau5", Box::new(|| run_massmuscle(&p))),
-                ("cvode-bdf-band-analytic-jac", Box::new(|| run_cvode(&p, true))),
+                (
+                    "cvode-bdf-band-analytic-jac",
+                    Box::new(|| run_cvode(&p, true)),
+                ),
                 ("cvode-bdf-band-dq-jac", Box::new(|| run_cvode(&p, false))),
             ];
             for (name, f) in methods.iter() {

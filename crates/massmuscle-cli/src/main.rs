@@ -90,6 +90,9 @@ pub struct SimulationFlags {
     /// Step limit of the integrator [default: 1000000].
     #[arg(long)]
     max_steps: Option<usize>,
+    /// Skip the energy accounting (work of segments and load) in the summary.
+    #[arg(long)]
+    no_energy: bool,
 }
 
 impl SimulationFlags {
@@ -120,6 +123,7 @@ impl SimulationFlags {
                 .map(str::parse::<PrestretchSetting>)
                 .transpose()?,
             max_steps: self.max_steps,
+            energy: self.no_energy.then_some(false),
             ..Default::default()
         };
         let base = match &self.config {

@@ -1,13 +1,14 @@
 //! Solver candidates on this model (Figure S1 muscle over [0, 0.02] s at
-//! rtol 1e-8): Radau IIA with the banded LU against the same method with a
-//! dense LU, across N, plus the whole simulation I protocol. Run with
+//! rtol 1e-8): Radau IIA with the second-order (half-size, tridiagonal)
+//! Newton systems, with the plain banded LU, and with a dense LU, across N,
+//! plus whole protocols. Run with
 //! `cargo bench -p massmuscle --bench solvers`; the cross-language
 //! comparison (scipy, CVODE) is `bench/run` (see the README).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use massmuscle::config::SimulationConfig;
 use massmuscle::model::Chain;
-use massmuscle::solve::{Radau5, RadauOptions};
+use massmuscle::solve::{LinearAlgebra, Radau5, RadauOptions};
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -24,7 +25,7 @@ fn figure_s1_chain(masses: usize) -> (Chain, Vec<f64>, f64) {
     (chain, y0, plan.muscle.optimal_length)
 }
 
-fn integrate(chain: &Chain, y0: &[f64], l0: f64, dense: bool) -> f64 {
+fn integrate(chain: &Chain, y0: &[f64], l0: f64, linear_algebra: LinearAlgebra) -> f64 {
     let n = y0.len();
     let atol: Vec<f64> = (0..n)
         .map(|i| if i % 2 == 0 { 1e-10 * l0 } else { 1e-9 * l0 })
@@ -32,7 +33,7 @@ fn integrate(chain: &Chain, y0: &[f64], l0: f64, dense: bool) -> f64 {
     let opts = RadauOptions {
         rtol: 1e-8,
         atol,
-        dense_linear_algebra: dense,
+        linear_algebra,
         ..Default::default()
     };
     let mut ode = Radau5::new(chain, 0.0, y0, 0.02, opts).unwrap();
@@ -41,18 +42,22 @@ fn integrate(chain: &Chain, y0: &[f64], l0: f64, dense: bool) -> f64 {
 }
 
 fn linear_algebra(c: &mut Criterion) {
-    let mut group = c.benchmark_group("radau5_band_vs_dense_lu");
+    let mut group = c.benchmark_group("radau5_newton_layout");
     group
         .sample_size(10)
         .measurement_time(Duration::from_secs(3));
-    for masses in [16usize, 64, 256] {
+    for masses in [16usize, 64, 256, 1024] {
         let (chain, y0, l0) = figure_s1_chain(masses);
-        group.bench_with_input(BenchmarkId::new("banded", masses), &masses, |b, _| {
-            b.iter(|| black_box(integrate(&chain, &y0, l0, false)))
-        });
+        let mut layouts = vec![
+            ("second_order", LinearAlgebra::Auto),
+            ("banded", LinearAlgebra::Banded),
+        ];
         if masses <= 64 {
-            group.bench_with_input(BenchmarkId::new("dense", masses), &masses, |b, _| {
-                b.iter(|| black_box(integrate(&chain, &y0, l0, true)))
+            layouts.push(("dense", LinearAlgebra::Dense));
+        }
+        for (name, la) in layouts {
+            group.bench_with_input(BenchmarkId::new(name, masses), &masses, |b, _| {
+                b.iter(|| black_box(integrate(&chain, &y0, l0, la)))
             });
         }
     }

@@ -152,6 +152,10 @@ pub struct SimulationConfig {
     /// Maximum number of solver steps (default 1000000).
     #[serde(skip_serializing_if = "Option::is_none", alias = "max_steps")]
     pub max_steps: Option<usize>,
+    /// Integrate the work of the segments and the load (default true; the
+    /// time series always do).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub energy: Option<bool>,
 }
 
 /// Solver settings after validation.
@@ -190,6 +194,8 @@ pub struct SimulationPlan {
     pub protocol: ProtocolKind,
     /// Prestretch for simulation II (`None` = auto).
     pub prestretch: Option<f64>,
+    /// Integrate the energy terms (work of segments and load).
+    pub energy: bool,
 }
 
 impl SimulationConfig {
@@ -239,7 +245,8 @@ impl SimulationConfig {
             strain_limit,
             protocol,
             prestretch,
-            max_steps
+            max_steps,
+            energy
         )
     }
 
@@ -355,6 +362,7 @@ impl SimulationConfig {
             },
             protocol,
             prestretch,
+            energy: self.energy.unwrap_or(true),
         })
     }
 }
@@ -398,6 +406,7 @@ impl SimulationPlan {
                 )),
             },
             max_steps: Some(self.solver.max_steps),
+            energy: Some(self.energy),
         }
     }
 }

@@ -100,7 +100,7 @@ fn energy_balance_holds_to_the_integration_tolerance() {
             p.stop.t_end = Some(0.5 / p.muscle.fibre.epsdot0.abs());
             p.stop.strain_limit = -0.99;
             let o = simulate(&p, false).unwrap();
-            let e = o.energy;
+            let e = o.energy.expect("energy accounting is on by default");
             let scale_j = e
                 .work_active
                 .abs()
@@ -263,4 +263,17 @@ fn simulation_two_reports_unreachable_with_the_best_it_found() {
     assert!(o.prestretch.unwrap() > 0.0);
     let residual = o.prestretch_residual.unwrap();
     assert!(residual.abs() > 1e-3 && residual.is_finite());
+}
+
+#[test]
+fn switching_energy_accounting_off_changes_nothing_else() {
+    let mut p = plan("slow", 7.0, 0.4);
+    let with = simulate(&p, false).unwrap();
+    p.energy = false;
+    let without = simulate(&p, false).unwrap();
+    assert!(with.energy.is_some() && without.energy.is_none());
+    assert_eq!(with.max_strain_rate, without.max_strain_rate);
+    assert_eq!(with.stats.steps, without.stats.steps);
+    // Recording keeps the work columns, so it integrates them anyway.
+    assert!(simulate(&p, true).unwrap().energy.is_some());
 }

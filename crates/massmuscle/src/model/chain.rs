@@ -58,6 +58,8 @@ pub struct Chain {
     /// Jacobian uses the mean of the two one-sided slopes (see
     /// [`Chain::jacobian`](OdeSystem::jacobian)).
     pub kink_band: f64,
+    /// Integrate the work terms as quadratures (see [`work`]).
+    pub energy_accounting: bool,
     active_curve: ActiveForceLength,
     passive_curve: PassiveForceLength,
     fv: ForceVelocity,
@@ -80,6 +82,7 @@ impl Chain {
             passive_curve: spec.passive_curve,
             fv: spec.force_velocity(),
             kink_band: KINK_BAND_RELATIVE * spec.fibre.epsdot0.abs(),
+            energy_accounting: true,
         }
     }
 
@@ -189,6 +192,46 @@ impl Chain {
     }
 }
 
+impl Chain {
+    /// Calls `add(row, col, d_a/d_x, d_a/d_v)` for every contribution of a
+    /// segment force to the acceleration of moving mass `row` with respect
+    /// to the position and velocity of moving mass `col` (0-based over the
+    /// moving masses).
+    fn acceleration_derivatives(
+        &self,
+        t: f64,
+        y: &[f64],
+        mut add: impl FnMut(usize, usize, f64, f64),
+    ) -> Result<(), DomainError> {
+        let inv_ml0 = 1.0 / (self.point_mass * self.l0);
+        for i in 0..self.segments() {
+            let (strain, rate) = self.segment_kinematics(y, i);
+            self.check_segment(t, i, strain)?;
+            let sf = self.segment_force(strain, rate);
+            let d_rate = if rate.abs() < self.kink_band {
+                self.f0
+                    * self.activation
+                    * self.active_curve.value(strain)
+                    * self.fv.kink_mean_slope()
+            } else {
+                sf.d_strain_rate
+            };
+            let (ke, kv) = (sf.d_strain * inv_ml0, d_rate * inv_ml0);
+            // Segment i joins point i (moving index i - 1) and point i + 1
+            // (moving index i); strain = (x_{i+1} - x_i - l0) / l0.
+            if i > 0 {
+                // Point i is pulled by +F.
+                add(i - 1, i, ke, kv);
+                add(i - 1, i - 1, -ke, -kv);
+                // Point i + 1 is pulled by -F.
+                add(i, i - 1, ke, kv);
+            }
+            add(i, i, -ke, -kv);
+        }
+        Ok(())
+    }
+}
+
 impl OdeSystem for Chain {
     fn dim(&self) -> usize {
         2 * self.segments()
@@ -230,44 +273,40 @@ impl OdeSystem for Chain {
     /// [0, 0.02] s, with the mean 13 (same accuracy; it only changes the
     /// iteration matrix, not the equations).
     fn jacobian(&self, t: f64, y: &[f64], jac: &mut BandMatrix<f64>) -> Result<(), DomainError> {
-        let inv_ml0 = 1.0 / (self.point_mass * self.l0);
         for p in 1..self.masses {
             jac.set(2 * (p - 1), 2 * (p - 1) + 1, 1.0);
         }
-        for i in 0..self.segments() {
-            let (strain, rate) = self.segment_kinematics(y, i);
-            self.check_segment(t, i, strain)?;
-            let sf = self.segment_force(strain, rate);
-            let d_rate = if rate.abs() < self.kink_band {
-                self.f0
-                    * self.activation
-                    * self.active_curve.value(strain)
-                    * self.fv.kink_mean_slope()
-            } else {
-                sf.d_strain_rate
-            };
-            let (ke, kv) = (sf.d_strain * inv_ml0, d_rate * inv_ml0);
-            // strain = (x_{i+1} - x_i - l0) / l0, rate likewise in v.
-            let right = (2 * i, 2 * i + 1); // (x, v) indices of point i + 1
-            if i > 0 {
-                let left = (2 * (i - 1), 2 * (i - 1) + 1); // point i
-                                                           // Acceleration of point i: + F / m.
-                jac.add(left.1, right.0, ke);
-                jac.add(left.1, right.1, kv);
-                jac.add(left.1, left.0, -ke);
-                jac.add(left.1, left.1, -kv);
-                // Acceleration of point i + 1: - F / m.
-                jac.add(right.1, left.0, ke);
-                jac.add(right.1, left.1, kv);
-            }
-            jac.add(right.1, right.0, -ke);
-            jac.add(right.1, right.1, -kv);
-        }
-        Ok(())
+        self.acceleration_derivatives(t, y, |row, col, d_x, d_v| {
+            jac.add(2 * row + 1, 2 * col, d_x);
+            jac.add(2 * row + 1, 2 * col + 1, d_v);
+        })
+    }
+
+    fn second_order_bandwidth(&self) -> Option<Bandwidth> {
+        Some(Bandwidth { lower: 1, upper: 1 })
+    }
+
+    /// `da/dx` and `da/dv` (tridiagonal), with the same kink treatment as
+    /// [`OdeSystem::jacobian`].
+    fn acceleration_jacobian(
+        &self,
+        t: f64,
+        y: &[f64],
+        da_dx: &mut BandMatrix<f64>,
+        da_dv: &mut BandMatrix<f64>,
+    ) -> Result<(), DomainError> {
+        self.acceleration_derivatives(t, y, |row, col, d_x, d_v| {
+            da_dx.add(row, col, d_x);
+            da_dv.add(row, col, d_v);
+        })
     }
 
     fn quadrature_dim(&self) -> usize {
-        3
+        if self.energy_accounting {
+            3
+        } else {
+            0
+        }
     }
 
     fn quadrature(&self, _t: f64, y: &[f64], g: &mut [f64]) {
@@ -359,6 +398,35 @@ mod tests {
                             "J[{i},{j}] = {an}, fd {fd} (N={masses})"
                         );
                     }
+                }
+            }
+        }
+    }
+
+    /// The acceleration blocks are the lower rows of the full Jacobian.
+    #[test]
+    fn acceleration_jacobian_matches_the_full_jacobian() {
+        let mut seed = 11;
+        let spec = MuscleSpec::new(BASE_MUSCLE, 3.0, 9, 0.5, Fibre::fast(), 0.01).unwrap();
+        let chain = Chain::new(&spec);
+        let (n, m) = (chain.dim(), chain.segments());
+        for _ in 0..3 {
+            let y = random_state(&chain, &mut seed, 10.0);
+            let mut full = BandMatrix::zeros(n, 3, 2);
+            chain.jacobian(0.0, &y, &mut full).unwrap();
+            let (mut ax, mut av) = (BandMatrix::zeros(m, 1, 1), BandMatrix::zeros(m, 1, 1));
+            chain
+                .acceleration_jacobian(0.0, &y, &mut ax, &mut av)
+                .unwrap();
+            for r in 0..m {
+                assert_eq!(full.get(2 * r, 2 * r + 1), 1.0);
+                for c in 0..m {
+                    assert_eq!(full.get(2 * r + 1, 2 * c), ax.get(r, c));
+                    assert_eq!(full.get(2 * r + 1, 2 * c + 1), av.get(r, c));
+                    if c != r {
+                        assert_eq!(full.get(2 * r, 2 * c + 1), 0.0);
+                    }
+                    assert_eq!(full.get(2 * r, 2 * c), 0.0);
                 }
             }
         }

@@ -8,7 +8,6 @@ pub fn summary_json(outcome: &Outcome, wall_seconds: f64) -> Value {
     let plan = &outcome.plan;
     let m = &plan.muscle;
     let s = &outcome.stats;
-    let e = &outcome.energy;
     json!({
         "program": "massmuscle",
         "version": crate::VERSION,
@@ -44,14 +43,14 @@ pub fn summary_json(outcome: &Outcome, wall_seconds: f64) -> Value {
             "load": m.load,
             "inertia_number": m.inertia_number(),
         },
-        "energy": {
+        "energy": outcome.energy.map(|e| json!({
             "kinetic": e.kinetic,
             "work_active": e.work_active,
             "work_passive": e.work_passive,
             "work_load": e.work_load,
             "passive_energy_released": e.passive_energy_released,
             "residual": e.residual,
-        },
+        })),
         "solver": {
             "method": "radau5 (Radau IIA order 5, banded LU)",
             "rtol": plan.solver.rtol,

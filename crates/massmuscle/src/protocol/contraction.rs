@@ -120,8 +120,8 @@ pub struct Contraction {
     pub t_final: f64,
     /// Final state `[x2, v2, ..., xN, vN]`.
     pub y_final: Vec<f64>,
-    /// Energy accounting.
-    pub energy: EnergyBalance,
+    /// Energy accounting (`None` when the chain does not integrate it).
+    pub energy: Option<EnergyBalance>,
     /// Solver counters.
     pub stats: SolverStats,
     /// The solution, if asked for.
@@ -273,14 +273,14 @@ pub fn run_contraction(
     }
     let q = ode.quadratures();
     let kinetic = chain.kinetic_energy(y_end) - chain.kinetic_energy(y0);
-    let energy = EnergyBalance {
+    let energy = (q.len() == 3).then(|| EnergyBalance {
         kinetic,
         work_active: q[work::ACTIVE],
         work_passive: q[work::PASSIVE],
         work_load: q[work::LOAD],
         passive_energy_released: chain.passive_energy(y0) - chain.passive_energy(y_end),
         residual: kinetic - (q[work::ACTIVE] + q[work::PASSIVE] + q[work::LOAD]),
-    };
+    });
     Ok(Contraction {
         peak: best,
         stop_reason: reason,

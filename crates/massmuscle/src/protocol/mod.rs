@@ -66,8 +66,8 @@ pub struct Outcome {
     /// Final state of the (last) integration, `[x2, v2, ..., xN, vN]`
     /// (m, m/s).
     pub y_final: Vec<f64>,
-    /// Energy accounting of the (last) integration.
-    pub energy: EnergyBalance,
+    /// Energy accounting of the (last) integration (`None` if switched off).
+    pub energy: Option<EnergyBalance>,
     /// Solver counters, summed over every integration the protocol ran.
     pub stats: SolverStats,
     /// Integrations run (more than one for an automatic prestretch).
@@ -113,7 +113,9 @@ pub fn contraction_from_strain(
     strain: f64,
     record: bool,
 ) -> Result<Contraction, SimulationError> {
-    let chain = Chain::new(&plan.muscle);
+    let mut chain = Chain::new(&plan.muscle);
+    // The time series carry the work columns, so recording needs them.
+    chain.energy_accounting = plan.energy || record;
     let y0 = chain.uniform_state(strain);
     contraction::run_contraction(
         &chain,

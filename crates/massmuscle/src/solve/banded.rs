@@ -195,19 +195,43 @@ impl<T: Scalar> BandLu<T> {
     }
 
     /// Forms `shift I - jac` and factorises it in place.
-    pub fn factor_shifted(&mut self, shift: T, jac: &BandMatrix<f64>) -> Result<(), SingularMatrix> {
+    pub fn factor_shifted(
+        &mut self,
+        shift: T,
+        jac: &BandMatrix<f64>,
+    ) -> Result<(), SingularMatrix> {
         assert_eq!(jac.order(), self.n, "matrix order mismatch");
         let (jl, ju) = jac.bandwidths();
-        assert!(jl <= self.lower && ju <= self.upper_u, "Jacobian band wider than the workspace");
+        self.factor_with(jl, ju, |i, j| {
+            let a = T::from_real(-jac.get(i, j));
+            if i == j {
+                a + shift
+            } else {
+                a
+            }
+        })
+    }
+
+    /// Factorises the matrix whose entries within bandwidths
+    /// `(lower, upper)` are `entry(i, j)` (zero outside).
+    pub fn factor_with(
+        &mut self,
+        lower: usize,
+        upper: usize,
+        entry: impl Fn(usize, usize) -> T,
+    ) -> Result<(), SingularMatrix> {
+        assert!(
+            lower <= self.lower && upper <= self.upper_u,
+            "band wider than the workspace"
+        );
         self.data.iter_mut().for_each(|x| *x = T::zero());
         for i in 0..self.n {
-            let lo = i.saturating_sub(jl);
-            let hi = (i + ju).min(self.n - 1);
+            let lo = i.saturating_sub(lower);
+            let hi = (i + upper).min(self.n - 1);
             let row = i * self.width + self.lower - i;
             for j in lo..=hi {
-                self.data[row + j] = T::from_real(-jac.get(i, j));
+                self.data[row + j] = entry(i, j);
             }
-            self.data[row + i] = self.data[row + i] + shift;
         }
         self.factor()
     }
@@ -218,7 +242,7 @@ impl<T: Scalar> BandLu<T> {
         for k in 0..n {
             let last_row = (k + kl).min(n - 1);
             let len = (k + self.upper_u).min(n - 1) - k; // columns k+1 ..= k+len
-            // Pivot: largest magnitude in column k (stride w - 1 between rows).
+                                                         // Pivot: largest magnitude in column k (stride w - 1 between rows).
             let mut p = k;
             let mut best = self.data[self.at(k, k)].magnitude();
             for r in k + 1..=last_row {

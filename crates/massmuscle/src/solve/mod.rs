@@ -5,9 +5,11 @@
 
 pub mod banded;
 pub mod events;
+pub mod newton;
 pub mod radau5;
 
 pub use banded::{BandLu, BandMatrix};
+pub use newton::LinearAlgebra;
 pub use radau5::{Radau5, RadauOptions, SolverStats};
 
 /// A right-hand side evaluated outside its domain (for the muscle: a
@@ -51,6 +53,29 @@ pub trait OdeSystem {
     /// Writes `df/dy` at `(t, y)` into `jac` (already zeroed, with this
     /// system's bandwidth).
     fn jacobian(&self, t: f64, y: &[f64], jac: &mut BandMatrix<f64>) -> Result<(), DomainError>;
+
+    /// For a second-order system `x' = v, v' = a(t, x, v)` whose state
+    /// interleaves `[x1, v1, x2, v2, ...]`, the bandwidth of `da/dx` and
+    /// `da/dv` (each of order `dim / 2`). The integrator then solves its
+    /// Newton systems in half size: `(s^2 I - s da/dv - da/dx) dx = ...`.
+    /// `None` (the default): a general first-order system.
+    fn second_order_bandwidth(&self) -> Option<Bandwidth> {
+        None
+    }
+
+    /// Writes `da/dx` and `da/dv` (both zeroed on entry) for a system that
+    /// declares [`OdeSystem::second_order_bandwidth`].
+    fn acceleration_jacobian(
+        &self,
+        _t: f64,
+        _y: &[f64],
+        _da_dx: &mut BandMatrix<f64>,
+        _da_dv: &mut BandMatrix<f64>,
+    ) -> Result<(), DomainError> {
+        Err(DomainError {
+            message: "this system does not provide acceleration Jacobians".into(),
+        })
+    }
 
     /// Number of quadrature outputs `q' = g(t, y)` integrated alongside the
     /// solution (work, energy, ...). They do not feed back into `f`, are

@@ -10,7 +10,7 @@
 //! Every control decision has a named option in [`RadauOptions`] with the
 //! value Hairer and Wanner recommend as its default.
 
-use super::banded::{BandLu, BandMatrix};
+use super::newton::{LinearAlgebra, NewtonMatrices};
 use super::{DomainError, OdeSystem, SolverError};
 use num_complex::Complex64;
 use serde::{Deserialize, Serialize};
@@ -47,9 +47,9 @@ pub struct RadauOptions {
     pub step_ratio_bounds: (f64, f64),
     /// Use Gustafsson's predictive controller (RADAU5's default).
     pub predictive_controller: bool,
-    /// Factorise the full matrix instead of the band: for benchmarks and
-    /// for systems whose declared band would be wrong.
-    pub dense_linear_algebra: bool,
+    /// Layout of the Newton systems: the second-order reduction when the
+    /// system declares it (default), the plain band, or dense.
+    pub linear_algebra: LinearAlgebra,
 }
 
 impl Default for RadauOptions {
@@ -66,7 +66,7 @@ impl Default for RadauOptions {
             keep_step_ratio: (1.0, 1.2),
             step_ratio_bounds: (0.2, 8.0),
             predictive_controller: true,
-            dense_linear_algebra: false,
+            linear_algebra: LinearAlgebra::Auto,
         }
     }
 }
@@ -256,11 +256,9 @@ pub struct Radau5<'s, S: OdeSystem + ?Sized> {
     t_bound: f64,
 
     h: f64,
-    jac: BandMatrix<f64>,
+    newton: NewtonMatrices,
     jac_current: bool,
     recompute_jac: bool,
-    lu_real: BandLu<f64>,
-    lu_complex: BandLu<Complex64>,
     lu_h: f64,
 
     z: [Vec<f64>; 3],
@@ -316,12 +314,6 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             })
             .collect();
         let fnewt = (10.0 * UROUND / rtol).max(0.03f64.min(rtol.sqrt()));
-        let bw = sys.bandwidth();
-        let (lower, upper) = if opts.dense_linear_algebra {
-            (n.saturating_sub(1), n.saturating_sub(1))
-        } else {
-            (bw.lower, bw.upper)
-        };
         let mut f0 = vec![0.0; n];
         sys.rhs(t0, y0, &mut f0)
             .map_err(SolverError::InitialState)?;
@@ -345,11 +337,9 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             can_rewind: false,
             t_bound,
             h: 0.0,
-            jac: BandMatrix::zeros(n, bw.lower, bw.upper),
+            newton: NewtonMatrices::new(sys, opts.linear_algebra),
             jac_current: false,
             recompute_jac: true,
-            lu_real: BandLu::new(n, lower, upper),
-            lu_complex: BandLu::new(n, lower, upper),
             lu_h: f64::NAN,
             z: std::array::from_fn(|_| vec![0.0; n]),
             w: std::array::from_fn(|_| vec![0.0; n]),
@@ -544,8 +534,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             }
 
             if self.recompute_jac && !self.jac_current {
-                self.jac.fill_zero();
-                if let Err(e) = self.sys.jacobian(self.t, &self.y, &mut self.jac) {
+                if let Err(e) = self.newton.evaluate(self.sys, self.t, &self.y) {
                     return Err(SolverError::StepSizeTooSmall {
                         t: self.t,
                         h,
@@ -558,14 +547,10 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
                 self.lu_h = f64::NAN;
             }
             if self.lu_h != h {
-                let real_ok = self
-                    .lu_real
-                    .factor_shifted(tab.gamma / h, &self.jac)
-                    .is_ok();
                 let shift = Complex64::new(tab.alpha / h, tab.beta / h);
-                let complex_ok = self.lu_complex.factor_shifted(shift, &self.jac).is_ok();
+                let factored = self.newton.factor(tab.gamma / h, shift).is_ok();
                 self.stats.lu_decompositions += 1;
-                if !(real_ok && complex_ok) {
+                if !factored {
                     self.lu_h = f64::NAN;
                     self.h *= 0.5;
                     self.rejected_last = true;
@@ -633,8 +618,8 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
                     self.dw_complex[i] =
                         Complex64::new(gi[1] - (a * w2 - b * w3), gi[2] - (b * w2 + a * w3));
                 }
-                self.lu_real.solve(&mut self.dw_real);
-                self.lu_complex.solve(&mut self.dw_complex);
+                self.newton.solve_real(&mut self.dw_real);
+                self.newton.solve_complex(&mut self.dw_complex);
                 let mut sum = 0.0;
                 for i in 0..self.n {
                     let s = self.scal[i];
@@ -712,7 +697,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
                             + tab.dd[2] * self.z[2][i];
                         self.dw_real[i] = f[i] + f2 / h;
                     }
-                    self.lu_real.solve(&mut self.dw_real);
+                    self.newton.solve_real(&mut self.dw_real);
                     err = scaled_rms(&self.dw_real, &self.scal).max(1e-10);
                 }
                 self.scratch = f;
@@ -770,7 +755,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             let f2 = (dd[0] * self.z[0][i] + dd[1] * self.z[1][i] + dd[2] * self.z[2][i]) / h;
             self.dw_real[i] = self.f0[i] + f2;
         }
-        self.lu_real.solve(&mut self.dw_real);
+        self.newton.solve_real(&mut self.dw_real);
         scaled_rms(&self.dw_real, &self.scal).max(1e-10)
     }
 

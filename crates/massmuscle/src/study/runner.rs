@@ -81,7 +81,11 @@ pub struct SweepReport {
 
 fn run_point(point: &SweepPoint) -> PointResult {
     let start = Instant::now();
-    let plan = &point.plan;
+    // The table reports no energy terms: skip their quadratures.
+    let plan = &crate::config::SimulationPlan {
+        energy: false,
+        ..point.plan.clone()
+    };
     let simulation = match plan.protocol {
         ProtocolKind::Isotonic => "I",
         ProtocolKind::Prestretch => "II",

@@ -1,0 +1,193 @@
+//! The Newton matrices of an implicit Runge-Kutta step, `shift I - J` for
+//! one real and one complex shift, factorised and solved. Three layouts:
+//!
+//! - **banded**: `J` with the system's bandwidth, factorised as is;
+//! - **dense**: the full matrix (benchmarks, or a band that would be wrong);
+//! - **second order**: for `x' = v, v' = a(t, x, v)` with interleaved
+//!   state, the block structure `J = [[0, I], [A_x, A_v]]` gives, for a
+//!   right-hand side `(r_x, r_v)`,
+//!   `(s^2 I - s A_v - A_x) dx = r_v + s r_x - A_v r_x` and
+//!   `dv = s dx - r_x`: a system of half the size whose band is that of
+//!   `A_x`, `A_v` (tridiagonal for a chain). The same solution, with about
+//!   a fifth of the work.
+
+use super::banded::{BandLu, BandMatrix, Scalar, SingularMatrix};
+use super::{DomainError, OdeSystem};
+use num_complex::Complex64;
+
+/// How the Newton systems are laid out (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LinearAlgebra {
+    /// The second-order reduction when the system declares it, else banded.
+    Auto,
+    /// The system's banded Jacobian, never reduced.
+    Banded,
+    /// A dense LU of the full matrix.
+    Dense,
+}
+
+enum Layout {
+    Full {
+        jac: BandMatrix<f64>,
+    },
+    SecondOrder {
+        ax: BandMatrix<f64>,
+        av: BandMatrix<f64>,
+    },
+}
+
+/// Jacobian storage and the two factorisations.
+pub(crate) struct NewtonMatrices {
+    layout: Layout,
+    lu_real: BandLu<f64>,
+    lu_complex: BandLu<Complex64>,
+    shift_real: f64,
+    shift_complex: Complex64,
+    tmp_real: Vec<f64>,
+    tmp_complex: Vec<Complex64>,
+}
+
+impl NewtonMatrices {
+    pub fn new<S: OdeSystem + ?Sized>(sys: &S, choice: LinearAlgebra) -> Self {
+        let n = sys.dim();
+        let bw = sys.bandwidth();
+        let reduced = match choice {
+            LinearAlgebra::Auto => sys.second_order_bandwidth().filter(|_| n % 2 == 0),
+            _ => None,
+        };
+        match reduced {
+            Some(b) => {
+                let m = n / 2;
+                Self {
+                    layout: Layout::SecondOrder {
+                        ax: BandMatrix::zeros(m, b.lower, b.upper),
+                        av: BandMatrix::zeros(m, b.lower, b.upper),
+                    },
+                    lu_real: BandLu::new(m, b.lower, b.upper),
+                    lu_complex: BandLu::new(m, b.lower, b.upper),
+                    shift_real: 0.0,
+                    shift_complex: Complex64::new(0.0, 0.0),
+                    tmp_real: vec![0.0; m],
+                    tmp_complex: vec![Complex64::new(0.0, 0.0); m],
+                }
+            }
+            None => {
+                let (lower, upper) = if choice == LinearAlgebra::Dense {
+                    (n.saturating_sub(1), n.saturating_sub(1))
+                } else {
+                    (bw.lower, bw.upper)
+                };
+                Self {
+                    layout: Layout::Full {
+                        jac: BandMatrix::zeros(n, bw.lower, bw.upper),
+                    },
+                    lu_real: BandLu::new(n, lower, upper),
+                    lu_complex: BandLu::new(n, lower, upper),
+                    shift_real: 0.0,
+                    shift_complex: Complex64::new(0.0, 0.0),
+                    tmp_real: vec![],
+                    tmp_complex: vec![],
+                }
+            }
+        }
+    }
+
+    /// Evaluates the Jacobian (or its acceleration blocks) at `(t, y)`.
+    pub fn evaluate<S: OdeSystem + ?Sized>(
+        &mut self,
+        sys: &S,
+        t: f64,
+        y: &[f64],
+    ) -> Result<(), DomainError> {
+        match &mut self.layout {
+            Layout::Full { jac } => {
+                jac.fill_zero();
+                sys.jacobian(t, y, jac)
+            }
+            Layout::SecondOrder { ax, av } => {
+                ax.fill_zero();
+                av.fill_zero();
+                sys.acceleration_jacobian(t, y, ax, av)
+            }
+        }
+    }
+
+    /// Factorises `shift_real I - J` and `shift_complex I - J`.
+    pub fn factor(
+        &mut self,
+        shift_real: f64,
+        shift_complex: Complex64,
+    ) -> Result<(), SingularMatrix> {
+        self.shift_real = shift_real;
+        self.shift_complex = shift_complex;
+        match &self.layout {
+            Layout::Full { jac } => {
+                self.lu_real.factor_shifted(shift_real, jac)?;
+                self.lu_complex.factor_shifted(shift_complex, jac)
+            }
+            Layout::SecondOrder { ax, av } => {
+                let (l, u) = ax.bandwidths();
+                let schur = |s: Complex64| {
+                    move |i: usize, j: usize| {
+                        let d = if i == j {
+                            s * s
+                        } else {
+                            Complex64::new(0.0, 0.0)
+                        };
+                        d - s * av.get(i, j) - ax.get(i, j)
+                    }
+                };
+                let real = schur(Complex64::new(shift_real, 0.0));
+                self.lu_real.factor_with(l, u, |i, j| real(i, j).re)?;
+                self.lu_complex.factor_with(l, u, schur(shift_complex))
+            }
+        }
+    }
+
+    /// Solves `(shift_real I - J) x = b` in place.
+    pub fn solve_real(&mut self, b: &mut [f64]) {
+        let shift = self.shift_real;
+        match &self.layout {
+            Layout::Full { .. } => self.lu_real.solve(b),
+            Layout::SecondOrder { av, .. } => {
+                reduced_solve(&self.lu_real, av, shift, b, &mut self.tmp_real)
+            }
+        }
+    }
+
+    /// Solves `(shift_complex I - J) x = b` in place.
+    pub fn solve_complex(&mut self, b: &mut [Complex64]) {
+        let shift = self.shift_complex;
+        match &self.layout {
+            Layout::Full { .. } => self.lu_complex.solve(b),
+            Layout::SecondOrder { av, .. } => {
+                reduced_solve(&self.lu_complex, av, shift, b, &mut self.tmp_complex)
+            }
+        }
+    }
+}
+
+/// `b = (r_x0, r_v0, r_x1, r_v1, ...)` in, `(dx0, dv0, ...)` out.
+fn reduced_solve<T: Scalar>(
+    lu: &BandLu<T>,
+    av: &BandMatrix<f64>,
+    shift: T,
+    b: &mut [T],
+    tmp: &mut [T],
+) {
+    let m = tmp.len();
+    let (l, u) = av.bandwidths();
+    for k in 0..m {
+        let mut acc = b[2 * k + 1] + shift * b[2 * k];
+        for j in k.saturating_sub(l)..=(k + u).min(m - 1) {
+            acc = acc - T::from_real(av.get(k, j)) * b[2 * j];
+        }
+        tmp[k] = acc;
+    }
+    lu.solve(tmp);
+    for k in 0..m {
+        let rx = b[2 * k];
+        b[2 * k] = tmp[k];
+        b[2 * k + 1] = shift * tmp[k] - rx;
+    }
+}
