@@ -109,12 +109,17 @@ for n in masses:
     eq = equal.get((n, CV))
     acc = "massmuscle more accurate" if ours["error"] <= cv["error"] else "massmuscle less accurate"
     need = 2.0 if n >= 256 else 1.0
-    verdict = "met" if min(same, eq[1] if eq and not math.isnan(eq[1]) else same) >= need and ours["error"] <= cv["error"] \
-        or (eq and not math.isnan(eq[0]) and eq[0] >= need) else "NOT met"
+    # Strict: massmuscle's cheapest run at least as accurate as CVODE's
+    # rtol 1e-8 run must be faster by the required factor.
+    verdict = "met" if eq and not math.isnan(eq[1]) and eq[1] >= need else "NOT met"
     lines.append(f"- N = {n}: CVODE (analytic Jacobian) / massmuscle = {same:.2f} at rtol 1e-8 ({acc}: "
-                 f"{ours['error']:.1e} vs {cv['error']:.1e}); at equal accuracy "
-                 f"{'%.2f' % eq[0] if eq else 'n/a'} and {'%.2f' % eq[1] if eq else 'n/a'}; "
-                 f"target {'>= 2x' if n >= 256 else '> 1x'}: {verdict}")
+                 f"{ours['error']:.1e} vs {cv['error']:.1e}); with massmuscle at least as accurate: "
+                 f"{'%.2f' % eq[1] if eq else 'n/a'}; target {'>= 2x' if n >= 256 else '> 1x'}: {verdict}")
+for n in masses:
+    dq, ours = at(n, "cvode-bdf-band-dq-jac"), at(n, OURS)
+    eq = equal.get((n, "cvode-bdf-band-dq-jac"))
+    if dq and ours and eq and not math.isnan(eq[1]):
+        lines.append(f"- N = {n}: CVODE (its own DQ Jacobian) / massmuscle with massmuscle at least as accurate: {eq[1]:.2f}")
 scipy_runs = [r for r in runs if r["tool"] == "scipy"]
 for n in masses:
     ours = at(n, OURS)

@@ -6,6 +6,8 @@
 //!
 //!     massmuscle-bench cases [--masses 16,64,256] [--rtols 1e-7,1e-8,1e-9] [--atol 1e-10] [--min-time 1.0]
 //!     massmuscle-bench memory --masses 4096 --method massmuscle|cvode
+//!
+//! `--methods a,b` restricts `cases` to the named methods.
 
 mod cvode;
 
@@ -23,6 +25,7 @@ struct Args {
     atol: f64,
     min_time: f64,
     method: String,
+    methods: Option<Vec<String>>,
     crosscheck: bool,
 }
 
@@ -34,6 +37,7 @@ fn parse_args(mut it: impl Iterator<Item = String>) -> Result<Args, String> {
         atol: 1e-10,
         min_time: 1.0,
         method: "massmuscle".into(),
+        methods: None,
         crosscheck: true,
     };
     while let Some(flag) = it.next() {
@@ -56,6 +60,7 @@ fn parse_args(mut it: impl Iterator<Item = String>) -> Result<Args, String> {
             "--min-time" => a.min_time = value()?.parse().map_err(|_| "bad --min-time")?,
             "--method" => a.method = value()?,
             "--no-crosscheck" => a.crosscheck = false,
+            "--methods" => a.methods = Some(value()?.split(',').map(String::from).collect()),
             other => return Err(format!("unknown flag {other}")),
         }
     }
@@ -93,6 +98,11 @@ fn atol_vector(p: &SimulationPlan) -> Vec<f64> {
         .collect()
 }
 
+/// One run's peak strain rate, final state and solver counters.
+type Sample = (f64, Vec<f64>, serde_json::Value);
+/// A method under test.
+type Method<'a> = (&'static str, Box<dyn Fn() -> Sample + 'a>);
+
 struct Measured {
     wall: f64,
     repeats: usize,
@@ -102,7 +112,7 @@ struct Measured {
 }
 
 /// Best wall time over repeats filling at least `min_time` seconds.
-fn time_it(min_time: f64, mut f: impl FnMut() -> (f64, Vec<f64>, serde_json::Value)) -> Measured {
+fn time_it(min_time: f64, mut f: impl FnMut() -> Sample) -> Measured {
     let start = Instant::now();
     let mut best = f64::INFINITY;
     let mut repeats = 0;
@@ -124,7 +134,7 @@ fn time_it(min_time: f64, mut f: impl FnMut() -> (f64, Vec<f64>, serde_json::Val
     }
 }
 
-fn run_massmuscle(p: &SimulationPlan) -> (f64, Vec<f64>, serde_json::Value) {
+fn run_massmuscle(p: &SimulationPlan) -> Sample {
     // Like CVODE here: no energy quadratures.
     let p = SimulationPlan {
         energy: false,
@@ -138,7 +148,7 @@ fn run_massmuscle(p: &SimulationPlan) -> (f64, Vec<f64>, serde_json::Value) {
     )
 }
 
-fn run_cvode(p: &SimulationPlan, analytic: bool) -> (f64, Vec<f64>, serde_json::Value) {
+fn run_cvode(p: &SimulationPlan, analytic: bool) -> Sample {
     let chain = Chain::new(&p.muscle);
     let y0 = chain.uniform_state(0.0);
     let r = cvode::run(&chain, &y0, T_END, p.solver.rtol, &atol_vector(p), analytic)
@@ -183,7 +193,7 @@ fn cases(args: &Args) {
             // atol keeps its ratio to rtol (1e-2 by default) across the sweep.
             let atol = args.atol * rtol / args.rtol;
             let p = plan(n, rtol, atol);
-            let methods: [(&str, Box<dyn Fn() -> (f64, Vec<f64>, serde_json::Value)>); 3] = [
+            let methods: [Method; 3] = [
                 ("massmuscle-radau5", Box::new(|| run_massmuscle(&p))),
                 (
                     "cvode-bdf-band-analytic-jac",
@@ -192,6 +202,9 @@ fn cases(args: &Args) {
                 ("cvode-bdf-band-dq-jac", Box::new(|| run_cvode(&p, false))),
             ];
             for (name, f) in methods.iter() {
+                if args.methods.as_ref().is_some_and(|m| !m.iter().any(|x| x == name)) {
+                    continue;
+                }
                 let m = time_it(args.min_time, f);
                 println!(
                     "{}",
@@ -221,7 +234,9 @@ fn memory(args: &Args) {
     let p = plan(n, args.rtol, args.atol);
     let before = peak_rss_kb();
     let (peak, _, _) = match args.method.as_str() {
-        "cvode" => run_cvode(&p, true),
+        // The difference-quotient Jacobian: the analytic one does not finish
+        // at N = 4096 (see bench/run).
+        "cvode" => run_cvode(&p, false),
         _ => run_massmuscle(&p),
     };
     println!(
