@@ -202,7 +202,11 @@ fn cases(args: &Args) {
                 ("cvode-bdf-band-dq-jac", Box::new(|| run_cvode(&p, false))),
             ];
             for (name, f) in methods.iter() {
-                if args.methods.as_ref().is_some_and(|m| !m.iter().any(|x| x == name)) {
+                if args
+                    .methods
+                    .as_ref()
+                    .is_some_and(|m| !m.iter().any(|x| x == name))
+                {
                     continue;
                 }
                 let m = time_it(args.min_time, f);
