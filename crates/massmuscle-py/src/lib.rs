@@ -60,68 +60,25 @@ fn non_negative(field: &str, v: Option<i64>) -> Result<Option<usize>, Error> {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn build_config(
-    fibre: Option<String>,
-    activation: Option<f64>,
-    scale: Option<f64>,
-    mass: Option<f64>,
-    masses: Option<i64>,
-    load: Option<f64>,
-    protocol: Option<String>,
-    prestretch: Option<&Bound<'_, PyAny>>,
-    rtol: Option<f64>,
-    atol: Option<f64>,
-    t_end: Option<f64>,
-    epsdot0: Option<f64>,
-    curvature: Option<f64>,
-    strain_limit: Option<f64>,
-    time_limit: Option<f64>,
-    max_steps: Option<i64>,
-) -> PyResult<Result<SimulationConfig, Error>> {
-    let prestretch = match prestretch {
-        None => None,
-        Some(p) if p.is_none() => None,
-        Some(p) => {
-            if let Ok(s) = p.extract::<String>() {
-                match s.parse::<PrestretchSetting>() {
-                    Ok(v) => Some(v),
-                    Err(e) => return Ok(Err(e.into())),
-                }
-            } else if let Ok(x) = p.extract::<f64>() {
-                Some(PrestretchSetting::Fixed(x))
-            } else {
-                return Err(PyTypeError::new_err(
-                    "prestretch must be \"auto\", a float, or None",
-                ));
-            }
-        }
+/// `"auto"`, a number, or None.
+fn prestretch_setting(
+    p: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Result<Option<PrestretchSetting>, Error>> {
+    let Some(p) = p.filter(|p| !p.is_none()) else {
+        return Ok(Ok(None));
     };
-    let build = || -> Result<SimulationConfig, Error> {
-        Ok(SimulationConfig {
-            fibre,
-            epsdot0,
-            curvature,
-            activation,
-            scale,
-            mass,
-            masses: non_negative("masses", masses)?,
-            load,
-            rtol,
-            atol,
-            t_end,
-            time_limit,
-            strain_limit,
-            protocol: protocol
-                .as_deref()
-                .map(str::parse::<ProtocolKind>)
-                .transpose()?,
-            prestretch,
-            max_steps: non_negative("max-steps", max_steps)?,
-            ..Default::default()
-        })
-    };
-    Ok(build())
+    if let Ok(s) = p.extract::<String>() {
+        return Ok(s
+            .parse::<PrestretchSetting>()
+            .map(Some)
+            .map_err(Error::from));
+    }
+    if let Ok(x) = p.extract::<f64>() {
+        return Ok(Ok(Some(PrestretchSetting::Fixed(x))));
+    }
+    Err(PyTypeError::new_err(
+        "prestretch must be \"auto\", a float, or None",
+    ))
 }
 
 /// Runs one simulation; returns a dict of numpy arrays and the summary
@@ -151,27 +108,33 @@ fn simulate<'py>(
     max_steps: Option<i64>,
     record: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let config = build_config(
-        fibre,
-        activation,
-        scale,
-        mass,
-        masses,
-        load,
-        protocol,
-        prestretch,
-        rtol,
-        atol,
-        t_end,
-        epsdot0,
-        curvature,
-        strain_limit,
-        time_limit,
-        max_steps,
-    )?;
-    let plan = config
-        .and_then(|c| c.resolve().map_err(Error::from))
-        .map_err(|e| to_py_err(py, e))?;
+    let prestretch = prestretch_setting(prestretch)?;
+    let build = || -> Result<massmuscle::config::SimulationPlan, Error> {
+        let config = SimulationConfig {
+            fibre,
+            epsdot0,
+            curvature,
+            activation,
+            scale,
+            mass,
+            masses: non_negative("masses", masses)?,
+            load,
+            rtol,
+            atol,
+            t_end,
+            time_limit,
+            strain_limit,
+            protocol: protocol
+                .as_deref()
+                .map(str::parse::<ProtocolKind>)
+                .transpose()?,
+            prestretch: prestretch?,
+            max_steps: non_negative("max-steps", max_steps)?,
+            ..Default::default()
+        };
+        Ok(config.resolve()?)
+    };
+    let plan = build().map_err(|e| to_py_err(py, e))?;
     let start = std::time::Instant::now();
     let outcome = detached(py, || {
         massmuscle::simulate(&plan, record).map_err(Error::from)
