@@ -149,7 +149,16 @@ fn run_massmuscle(p: &SimulationPlan) -> Sample {
 }
 
 fn run_cvode(p: &SimulationPlan, analytic: bool) -> Sample {
-    let chain = Chain::new(&p.muscle);
+    run_cvode_with(p, analytic, None)
+}
+
+/// CVODE with an optional override of the Jacobian's kink band (0: exact
+/// one-sided slopes).
+fn run_cvode_with(p: &SimulationPlan, analytic: bool, kink_band: Option<f64>) -> Sample {
+    let mut chain = Chain::new(&p.muscle);
+    if let Some(b) = kink_band {
+        chain.kink_band = b;
+    }
     let y0 = chain.uniform_state(0.0);
     let r = cvode::run(&chain, &y0, T_END, p.solver.rtol, &atol_vector(p), analytic)
         .expect("CVODE run");
@@ -193,13 +202,18 @@ fn cases(args: &Args) {
             // atol keeps its ratio to rtol (1e-2 by default) across the sweep.
             let atol = args.atol * rtol / args.rtol;
             let p = plan(n, rtol, atol);
-            let methods: [Method; 3] = [
+            let methods: [Method; 4] = [
                 ("massmuscle-radau5", Box::new(|| run_massmuscle(&p))),
                 (
                     "cvode-bdf-band-analytic-jac",
                     Box::new(|| run_cvode(&p, true)),
                 ),
                 ("cvode-bdf-band-dq-jac", Box::new(|| run_cvode(&p, false))),
+                // Our analytic Jacobian with exact one-sided slopes at the kink.
+                (
+                    "cvode-bdf-band-exact-jac",
+                    Box::new(|| run_cvode_with(&p, true, Some(0.0))),
+                ),
             ];
             for (name, f) in methods.iter() {
                 if args
