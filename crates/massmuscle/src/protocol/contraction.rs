@@ -178,8 +178,8 @@ pub fn run_contraction(
     let mut buf = vec![0.0; n];
     let reason;
     loop {
-        let y_before = ode.y().to_vec();
-        ode.step().map_err(|e| fail(e, &y_before))?;
+        // A failed step leaves the state at its start, which names the segment.
+        ode.step().map_err(|e| fail(e, ode.y()))?;
         if let Some(tr) = traj.as_mut() {
             tr.push(ode.t(), ode.y(), ode.dydt(), ode.quadratures());
         }
@@ -229,7 +229,7 @@ pub fn run_contraction(
         accel_prev = accel;
 
         if let Some(t_event) = peak_event.or(strain_event) {
-            land(&mut ode, t_event, traj.as_mut()).map_err(|e| fail(e, &y_before))?;
+            land(&mut ode, t_event, traj.as_mut()).map_err(|e| fail(e, ode.y()))?;
             if peak_event.is_some() {
                 let v = chain.end_velocity(ode.y());
                 if v < best.velocity || !best.interior {

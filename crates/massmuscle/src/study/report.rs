@@ -224,27 +224,29 @@ fn report_markdown(sweep: &SweepReport, masses: usize, wall: f64, s1_steps: usiz
     );
     let _ = writeln!(md, "## Solver statistics and wall time\n");
     let _ = writeln!(md, "| quantity | value |\n|---|---|");
-    let _ = writeln!(
-        md,
-        "| points computed this run / resumed | {} / {} |",
-        sweep.computed, sweep.resumed
-    );
-    let _ = writeln!(md, "| worker threads | {} |", sweep.jobs);
-    let _ = writeln!(md, "| sweep wall time | {:.2} s |", sweep.wall_seconds);
-    let _ = writeln!(md, "| study wall time (with figures) | {wall:.2} s |");
-    let _ = writeln!(md, "| accepted steps | {} |", totals.steps);
-    let _ = writeln!(
-        md,
-        "| rejected steps (Newton failures) | {} ({}) |",
-        totals.rejected_steps, totals.newton_failures
-    );
-    let _ = writeln!(md, "| right-hand-side evaluations | {} |", totals.rhs_evals);
-    let _ = writeln!(md, "| Jacobian evaluations | {} |", totals.jacobian_evals);
-    let _ = writeln!(
-        md,
-        "| LU factorisations (real + complex pairs) | {} |",
-        totals.lu_decompositions
-    );
-    let _ = writeln!(md, "| Figure S1 run: steps | {s1_steps} |");
+    let rows = [
+        (
+            "points computed this run / resumed",
+            format!("{} / {}", sweep.computed, sweep.resumed),
+        ),
+        ("worker threads", sweep.jobs.to_string()),
+        ("sweep wall time", format!("{:.2} s", sweep.wall_seconds)),
+        ("study wall time (with figures)", format!("{wall:.2} s")),
+        ("accepted steps", totals.steps.to_string()),
+        (
+            "rejected steps (Newton failures)",
+            format!("{} ({})", totals.rejected_steps, totals.newton_failures),
+        ),
+        ("right-hand-side evaluations", totals.rhs_evals.to_string()),
+        ("Jacobian evaluations", totals.jacobian_evals.to_string()),
+        (
+            "LU factorisations (real + complex pairs)",
+            totals.lu_decompositions.to_string(),
+        ),
+        ("Figure S1 run: steps", s1_steps.to_string()),
+    ];
+    for (quantity, value) in rows {
+        let _ = writeln!(md, "| {quantity} | {value} |");
+    }
     md
 }
