@@ -29,6 +29,13 @@ struct Args {
     crosscheck: bool,
 }
 
+/// A comma-separated list of numbers.
+fn parse_list<T: std::str::FromStr>(text: &str, what: &str) -> Result<Vec<T>, String> {
+    text.split(',')
+        .map(|s| s.parse().map_err(|_| format!("bad {what} {s:?}")))
+        .collect()
+}
+
 fn parse_args(mut it: impl Iterator<Item = String>) -> Result<Args, String> {
     let mut a = Args {
         masses: vec![16, 64, 256, 1024, 4096],
@@ -43,19 +50,9 @@ fn parse_args(mut it: impl Iterator<Item = String>) -> Result<Args, String> {
     while let Some(flag) = it.next() {
         let mut value = || it.next().ok_or(format!("{flag} needs a value"));
         match flag.as_str() {
-            "--masses" => {
-                a.masses = value()?
-                    .split(',')
-                    .map(|s| s.parse().map_err(|_| format!("bad N {s:?}")))
-                    .collect::<Result<_, _>>()?
-            }
+            "--masses" => a.masses = parse_list(&value()?, "N")?,
             "--rtol" => a.rtol = value()?.parse().map_err(|_| "bad --rtol")?,
-            "--rtols" => {
-                a.rtols = value()?
-                    .split(',')
-                    .map(|s| s.parse().map_err(|_| format!("bad rtol {s:?}")))
-                    .collect::<Result<_, _>>()?
-            }
+            "--rtols" => a.rtols = parse_list(&value()?, "rtol")?,
             "--atol" => a.atol = value()?.parse().map_err(|_| "bad --atol")?,
             "--min-time" => a.min_time = value()?.parse().map_err(|_| "bad --min-time")?,
             "--method" => a.method = value()?,
