@@ -3,9 +3,7 @@
 //! 2 bad input.
 
 use clap::{Args, Parser, Subcommand};
-use massmuscle::config::{
-    PrestretchSetting, ProtocolKind, SimulationConfig, DEFAULT_ATOL, DEFAULT_RTOL,
-};
+use massmuscle::config::{KeyKind, KeySpec, SimulationConfig, KEYS};
 use massmuscle::Error;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -35,110 +33,133 @@ enum Command {
     Sweep(study_cmd::SweepArgs),
 }
 
-/// Flags shared by every command that describes a simulation. Each flag has
-/// a TOML key of the same name for `--config`.
-#[derive(Args, Default, Clone)]
+/// Flags shared by every command that describes a simulation: `--config`
+/// and one flag per key of the library's one list of keys
+/// ([`massmuscle::config::KEYS`]), with its unit, default and range in
+/// `--help`. Values are read as TOML values (so a list is `1,0.5,0.25` or
+/// `[1, 0.5, 0.25]` and a gradient `{ from = 1, to = 0.5 }`) and go
+/// through the same conversion and checks as a TOML file's.
+#[derive(Default, Clone)]
 pub struct SimulationFlags {
-    /// TOML file with the same keys as these flags (flags override it).
-    #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// Fibre type preset [default: fast].
-    #[arg(long, value_parser = ["slow", "fast"])]
-    fibre: Option<String>,
-    /// Custom maximum unloaded strain rate, 1/s (negative); overrides the preset.
-    #[arg(long, allow_hyphen_values = true)]
-    epsdot0: Option<f64>,
-    /// Custom force-velocity curvature k (> 0); overrides the preset.
-    #[arg(long, allow_hyphen_values = true)]
-    curvature: Option<f64>,
-    /// Activation q in (0, 1] [default: 1.0].
-    #[arg(long, allow_hyphen_values = true)]
-    activation: Option<f64>,
-    /// Linear scale factor of the rat plantaris (1 = 1.05 g, 25 = 16.33 kg) [default: 1].
-    #[arg(long, conflicts_with = "mass", allow_hyphen_values = true)]
-    scale: Option<f64>,
-    /// Muscle mass in kg (solves for the scale factor) instead of --scale.
-    #[arg(long, allow_hyphen_values = true)]
-    mass: Option<f64>,
-    /// Number of point masses N >= 2, the fixed one included [default: 16].
-    #[arg(long)]
-    masses: Option<usize>,
-    /// External force as a fraction of F0 [default: 0.01].
-    #[arg(long, allow_hyphen_values = true)]
-    load: Option<f64>,
-    /// Relative tolerance.
-    #[arg(long, help = format!("Relative tolerance [default: {DEFAULT_RTOL:e}; peak strain rate accurate to < 1e-6 relative]"), allow_hyphen_values = true)]
-    rtol: Option<f64>,
-    /// Absolute tolerance.
-    #[arg(long, help = format!("Absolute tolerance, dimensionless: times L0 for positions, L0 |epsdot0| for velocities [default: {DEFAULT_ATOL:e}]"), allow_hyphen_values = true)]
-    atol: Option<f64>,
-    /// Integrate to exactly T seconds instead of the stop rules; the peak is the extremum over [0, T].
-    #[arg(long, value_name = "T", allow_hyphen_values = true)]
-    t_end: Option<f64>,
-    /// Give up at this time, s [default: 100 / |epsdot0|].
-    #[arg(long, allow_hyphen_values = true)]
-    time_limit: Option<f64>,
-    /// Stop when any segment strain reaches this value [default: -0.5].
-    #[arg(long, allow_hyphen_values = true)]
-    strain_limit: Option<f64>,
-    /// isotonic (simulation I) or prestretch (simulation II) [default: isotonic].
-    #[arg(long)]
-    protocol: Option<String>,
-    /// Simulation II initial strain: "auto" or a number in (0, 0.5] [default: auto].
-    #[arg(long)]
-    prestretch: Option<String>,
-    /// Step limit of the integrator [default: 1000000].
-    #[arg(long)]
-    max_steps: Option<usize>,
-    /// Skip the energy accounting (work of segments and load) in the summary.
-    #[arg(long)]
-    no_energy: bool,
+    /// The keys given on the command line, as TOML values.
+    given: toml::Table,
+}
+
+/// The TOML value of a flag's text for a key of kind `kind`.
+fn flag_value(kind: KeyKind, text: &str) -> toml::Value {
+    let as_toml = || {
+        format!("v = {text}")
+            .parse::<toml::Table>()
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+    };
+    match kind {
+        KeyKind::Path | KeyKind::Choice(_) => toml::Value::String(text.to_string()),
+        KeyKind::Profile if text.contains(',') && !text.trim_start().starts_with('[') => {
+            as_toml_list(text).unwrap_or_else(|| toml::Value::String(text.to_string()))
+        }
+        _ => as_toml().unwrap_or_else(|| toml::Value::String(text.to_string())),
+    }
+}
+
+/// `1,0.5,0.25` as a TOML array.
+fn as_toml_list(text: &str) -> Option<toml::Value> {
+    format!("v = [{text}]")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+}
+
+impl clap::FromArgMatches for SimulationFlags {
+    fn from_arg_matches(m: &clap::ArgMatches) -> Result<Self, clap::Error> {
+        let mut flags = SimulationFlags {
+            config: m.get_one::<PathBuf>("config").cloned(),
+            ..Default::default()
+        };
+        for key in KEYS {
+            if let Some(text) = m.get_one::<String>(key.name) {
+                flags.given.insert(key.name.into(), flag_value(key.kind, text));
+            }
+            if key.kind == KeyKind::Bool && m.get_flag(&no_flag_id(key)) {
+                flags.given.insert(key.name.into(), toml::Value::Boolean(false));
+            }
+        }
+        Ok(flags)
+    }
+
+    fn update_from_arg_matches(&mut self, m: &clap::ArgMatches) -> Result<(), clap::Error> {
+        *self = Self::from_arg_matches(m)?;
+        Ok(())
+    }
+}
+
+fn no_flag_id(key: &KeySpec) -> String {
+    format!("no-{}", key.name)
+}
+
+impl Args for SimulationFlags {
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        let mut cmd = cmd.arg(
+            clap::Arg::new("config")
+                .long("config")
+                .value_name("FILE")
+                .value_parser(clap::value_parser!(PathBuf))
+                .help("TOML file with the same keys as these flags (flags override it)"),
+        );
+        for key in KEYS {
+            let help = format!(
+                "{} [unit: {}; default: {}; allowed: {}]",
+                key.doc.trim_end_matches('.'),
+                key.unit,
+                key.default,
+                key.range
+            );
+            let mut arg = clap::Arg::new(key.name)
+                .long(key.name)
+                .help(help)
+                .help_heading(key.group)
+                .allow_hyphen_values(true);
+            arg = match key.kind {
+                KeyKind::Bool => arg
+                    .value_name("BOOL")
+                    .num_args(0..=1)
+                    .default_missing_value("true"),
+                KeyKind::Choice(words) => arg.value_name(words.join("|")),
+                KeyKind::Profile => arg.value_name("X|X1,X2,..|{from=X,to=Y}"),
+                KeyKind::Path => arg.value_name("FILE"),
+                _ => arg.value_name(key.name.to_uppercase().replace('-', "_")),
+            };
+            cmd = cmd.arg(arg);
+            if key.kind == KeyKind::Bool {
+                let id = no_flag_id(key);
+                cmd = cmd.arg(
+                    clap::Arg::new(id.clone())
+                        .long(id)
+                        .action(clap::ArgAction::SetTrue)
+                        .conflicts_with(key.name)
+                        .help(format!("The same as --{} false", key.name))
+                        .help_heading(key.group),
+                );
+            }
+        }
+        cmd
+    }
+
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        Self::augment_args(cmd)
+    }
 }
 
 impl SimulationFlags {
     /// The configuration: the `--config` file (if any) overridden by flags.
     pub fn to_config(&self) -> Result<SimulationConfig, Error> {
-        let flags = SimulationConfig {
-            fibre: self.fibre.clone(),
-            epsdot0: self.epsdot0,
-            curvature: self.curvature,
-            activation: self.activation,
-            scale: self.scale,
-            mass: self.mass,
-            masses: self.masses,
-            load: self.load,
-            rtol: self.rtol,
-            atol: self.atol,
-            t_end: self.t_end,
-            time_limit: self.time_limit,
-            strain_limit: self.strain_limit,
-            protocol: self
-                .protocol
-                .as_deref()
-                .map(str::parse::<ProtocolKind>)
-                .transpose()?,
-            prestretch: self
-                .prestretch
-                .as_deref()
-                .map(str::parse::<PrestretchSetting>)
-                .transpose()?,
-            max_steps: self.max_steps,
-            energy: self.no_energy.then_some(false),
-            ..Default::default()
-        };
+        let flags = SimulationConfig::from_table(self.given.clone())?;
         let base = match &self.config {
             Some(path) => SimulationConfig::from_toml_file(path)?,
             None => SimulationConfig::default(),
         };
-        let mut merged = base.merged_with(&flags);
-        // A flag's --scale or --mass replaces the file's choice of either.
-        if flags.scale.is_some() {
-            merged.mass = None;
-        }
-        if flags.mass.is_some() {
-            merged.scale = None;
-        }
-        Ok(merged)
+        Ok(base.merged_with(&flags))
     }
 }
 
@@ -172,7 +193,7 @@ fn simulate(args: &SimulateArgs) -> Result<(), Error> {
         let m = &plan.muscle;
         println!(
             "{} muscle, {:.4} kg (scale {:.4}), activation {}, N = {}, load {} F0, {}",
-            m.fibre.name,
+            m.fibre.name.as_str(),
             m.mass(),
             m.scale,
             m.activation,

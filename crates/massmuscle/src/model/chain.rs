@@ -1,18 +1,29 @@
-//! The chain of point masses (MODEL.md section 4) as an [`OdeSystem`].
+//! The chain of point masses (docs/model.md section 4) as an [`OdeSystem`],
+//! built from values: the per-segment laws ([`SegmentLaw`]), the shared
+//! force-length curves, what activates it (a constant, or
+//! [`ActivationDynamics`] driven by an excitation) and what holds its free
+//! end ([`EndCondition`]).
 //!
 //! Mass 1 is fixed at x = 0; masses 2..N move. The state interleaves the
 //! position and velocity of each moving mass, `[x2, v2, x3, v3, ..., xN,
 //! vN]`, so the Jacobian is banded with 3 sub- and 2 super-diagonals and a
-//! linear solve costs O(N).
+//! linear solve costs O(N). With activation dynamics the activation `a`
+//! follows as one trailing *driver* state ([`OdeSystem::driver_dim`]): it
+//! does not depend on the chain, so the Newton systems stay banded (and
+//! half-size) with a one-column border.
 //!
 //! Sign convention: x grows from the fixed mass towards the free end;
 //! shortening is a negative strain rate; segment forces are tensile
 //! (positive pulls neighbouring masses together); the external force `Fe`
 //! pulls the free end away from the fixed one.
 
-use super::curves::{ActiveForceLength, ForceVelocity, PassiveForceLength};
+use super::curves::{ActiveForceLength, PassiveForceLength};
+use super::drive::{ActivationDynamics, Piece};
+use super::ends::EndCondition;
+use super::laws::SegmentLaw;
 use super::muscle::MuscleSpec;
 use crate::solve::{BandMatrix, Bandwidth, DomainError, OdeSystem};
+use std::cell::Cell;
 
 /// Force of one segment and its partial derivatives.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -23,10 +34,14 @@ pub struct SegmentForce {
     pub active: f64,
     /// Passive (parallel elastic) part, N.
     pub passive: f64,
+    /// Parallel damping part, N.
+    pub damping: f64,
     /// dF / d(strain), N.
     pub d_strain: f64,
     /// dF / d(strain rate), N s.
     pub d_strain_rate: f64,
+    /// dF / d(activation), N.
+    pub d_activation: f64,
 }
 
 /// Index of the quadrature outputs of [`Chain`].
@@ -37,6 +52,19 @@ pub mod work {
     pub const PASSIVE: usize = 1;
     /// Work done on the free end by the external force, J.
     pub const LOAD: usize = 2;
+    /// Work done on the masses by the parallel dampers, J (never positive).
+    pub const DAMPING: usize = 3;
+    /// Number of work quadratures.
+    pub const COUNT: usize = 4;
+}
+
+/// What sets the activation of the segments.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ActivationSource {
+    /// A constant activation `q` (the study); no extra state.
+    Constant(f64),
+    /// Activation dynamics: `a` is the last state variable.
+    Dynamic(ActivationDynamics),
 }
 
 /// The ODE system of one muscle.
@@ -44,25 +72,30 @@ pub mod work {
 pub struct Chain {
     /// Number of point masses `N`.
     pub masses: usize,
-    /// Mass of each point, kg.
-    pub point_mass: f64,
     /// Optimal segment length, m.
     pub l0: f64,
-    /// Maximum isometric force, N.
+    /// Maximum isometric force of the muscle `sigma0 A`, N.
     pub f0: f64,
-    /// Activation.
-    pub activation: f64,
-    /// External force, N.
-    pub external_force: f64,
+    /// What activates the segments.
+    pub activation: ActivationSource,
+    /// What holds the free end.
+    pub end: EndCondition,
     /// Half-width of the band around the Fv kink, in s^-1, inside which the
     /// Jacobian uses the mean of the two one-sided slopes (see
     /// [`Chain::jacobian`](OdeSystem::jacobian)).
     pub kink_band: f64,
     /// Integrate the work terms as quadratures (see [`work`]).
     pub energy_accounting: bool,
+    segments: Vec<SegmentLaw>,
+    /// Mass of each point, the fixed one first, kg.
+    point_masses: Vec<f64>,
+    /// `1 / m` of each moving mass (index p - 1 for point p).
+    inv_mass: Vec<f64>,
     active_curve: ActiveForceLength,
     passive_curve: PassiveForceLength,
-    fv: ForceVelocity,
+    /// The excitation on the current interval between breakpoints, set by
+    /// the protocol's event loop ([`Chain::enter_piece`]).
+    piece: Cell<Piece>,
 }
 
 /// Default [`Chain::kink_band`] relative to `|epsdot0|`.
@@ -82,24 +115,94 @@ pub const NEWTON_ITERATIONS_AT_KINK: usize = 10;
 impl Chain {
     /// The chain of a resolved muscle.
     pub fn new(spec: &MuscleSpec) -> Self {
+        let point_masses = spec.point_masses();
+        let inv_mass = point_masses[1..].iter().map(|m| 1.0 / m).collect();
+        let activation = match &spec.drive {
+            None => ActivationSource::Constant(spec.activation),
+            Some(d) => ActivationSource::Dynamic(d.clone()),
+        };
+        let piece = match &spec.drive {
+            None => Piece {
+                start: 0.0,
+                value: spec.activation,
+                slope: 0.0,
+            },
+            Some(d) => d.excitation.piece(0.0),
+        };
         Self {
             masses: spec.masses,
-            point_mass: spec.point_mass(),
             l0: spec.segment_length(),
             f0: spec.max_isometric_force(),
-            activation: spec.activation,
-            external_force: spec.load * spec.max_isometric_force(),
+            activation,
+            end: spec.end_condition(),
+            segments: spec.segment_laws(),
+            point_masses,
+            inv_mass,
             active_curve: spec.active_curve,
             passive_curve: spec.passive_curve,
-            fv: spec.force_velocity(),
             kink_band: KINK_BAND_RELATIVE * spec.fibre.epsdot0.abs(),
             energy_accounting: true,
+            piece: Cell::new(piece),
         }
     }
 
     /// Number of segments, `N - 1` (also the number of moving masses).
     pub fn segments(&self) -> usize {
         self.masses - 1
+    }
+
+    /// The law of segment `i` (0-based).
+    pub fn segment_law(&self, i: usize) -> &SegmentLaw {
+        &self.segments[i]
+    }
+
+    /// Mass of point `p` (0 = the fixed mass), kg.
+    pub fn point_mass(&self, p: usize) -> f64 {
+        self.point_masses[p]
+    }
+
+    /// Length of the mechanical part of the state, `2 (N - 1)`: positions
+    /// and velocities; the activation (if a state) follows.
+    #[inline]
+    pub fn mechanical_dim(&self) -> usize {
+        2 * self.segments()
+    }
+
+    /// Activation dynamics, if the activation is a state.
+    pub fn dynamics(&self) -> Option<&ActivationDynamics> {
+        match &self.activation {
+            ActivationSource::Constant(_) => None,
+            ActivationSource::Dynamic(d) => Some(d),
+        }
+    }
+
+    /// Selects the excitation piece that starts at `t` (a breakpoint or the
+    /// initial time): until the next call, `u` follows that piece.
+    pub fn enter_piece(&self, t: f64) {
+        if let Some(d) = self.dynamics() {
+            self.piece.set(d.excitation.piece(t));
+        }
+    }
+
+    /// The first breakpoint of the excitation strictly after `t`.
+    pub fn next_breakpoint(&self, t: f64) -> Option<f64> {
+        self.dynamics().and_then(|d| d.excitation.next_breakpoint(t))
+    }
+
+    /// The excitation at `t` on the current piece (the constant activation
+    /// when there are no dynamics).
+    #[inline]
+    pub fn excitation(&self, t: f64) -> f64 {
+        self.piece.get().at(t)
+    }
+
+    /// The activation in state `y`.
+    #[inline]
+    pub fn activation_level(&self, y: &[f64]) -> f64 {
+        match &self.activation {
+            ActivationSource::Constant(q) => *q,
+            ActivationSource::Dynamic(_) => y[self.mechanical_dim()],
+        }
     }
 
     /// Position and velocity of point `p` (0 = the fixed mass).
@@ -121,20 +224,41 @@ impl Chain {
         ((xb - xa - self.l0) / self.l0, (vb - va) / self.l0)
     }
 
-    /// Segment force at a strain and strain rate (strain must be > -1).
+    /// Force of segment `i` at a strain (> -1), strain rate and activation.
     #[inline]
-    pub fn segment_force(&self, strain: f64, strain_rate: f64) -> SegmentForce {
+    pub fn segment_force(&self, i: usize, strain: f64, strain_rate: f64, activation: f64) -> SegmentForce {
+        let law = &self.segments[i];
         let (fa, dfa) = self.active_curve.eval(strain);
-        let (fv, dfv) = self.fv.eval(strain_rate);
+        let (fv, dfv) = law.force_velocity.eval(strain_rate);
         let (fp, dfp) = self.passive_curve.eval(strain);
-        let q = self.activation;
-        SegmentForce {
-            force: self.f0 * (q * fa * fv + fp),
-            active: self.f0 * q * fa * fv,
-            passive: self.f0 * fp,
-            d_strain: self.f0 * (q * dfa * fv + dfp),
-            d_strain_rate: self.f0 * q * fa * dfv,
+        let q = law.weight * activation;
+        let f0 = law.f0;
+        let mut sf = SegmentForce {
+            force: f0 * (q * fa * fv + fp),
+            active: f0 * q * fa * fv,
+            passive: f0 * fp,
+            damping: 0.0,
+            d_strain: f0 * (q * dfa * fv + dfp),
+            d_strain_rate: f0 * q * fa * dfv,
+            d_activation: f0 * law.weight * fa * fv,
+        };
+        if law.damping != 0.0 {
+            sf.damping = law.damping * strain_rate;
+            sf.force += sf.damping;
+            sf.d_strain_rate += law.damping;
         }
+        sf
+    }
+
+    /// Forces of every segment in state `y`.
+    pub fn segment_forces(&self, y: &[f64]) -> Vec<SegmentForce> {
+        let a = self.activation_level(y);
+        (0..self.segments())
+            .map(|i| {
+                let (e, r) = self.segment_kinematics(y, i);
+                self.segment_force(i, e, r, a)
+            })
+            .collect()
     }
 
     fn check_segment(&self, t: f64, i: usize, strain: f64) -> Result<(), DomainError> {
@@ -152,39 +276,57 @@ impl Chain {
         }
     }
 
-    /// The rest state with every segment at strain `strain`.
+    /// The rest state with every segment at strain `strain` (and the
+    /// initial activation, with dynamics).
     pub fn uniform_state(&self, strain: f64) -> Vec<f64> {
-        let mut y = vec![0.0; 2 * self.segments()];
+        let mut y = vec![0.0; self.dim()];
         for p in 1..self.masses {
             y[2 * (p - 1)] = p as f64 * self.l0 * (1.0 + strain);
+        }
+        if let Some(d) = self.dynamics() {
+            y[self.mechanical_dim()] = d.initial;
         }
         y
     }
 
     /// Muscle length `L = x_N - x_1`, m.
     pub fn length(&self, y: &[f64]) -> f64 {
-        y[y.len() - 2]
+        y[self.mechanical_dim() - 2]
     }
 
     /// Velocity of the free end, m/s.
     pub fn end_velocity(&self, y: &[f64]) -> f64 {
-        y[y.len() - 1]
+        y[self.mechanical_dim() - 1]
     }
 
     /// Kinetic energy `sum m v^2 / 2`, J.
     pub fn kinetic_energy(&self, y: &[f64]) -> f64 {
-        0.5 * self.point_mass * y.iter().skip(1).step_by(2).map(|v| v * v).sum::<f64>()
+        let velocities = y[..self.mechanical_dim()].iter().skip(1).step_by(2);
+        if self.point_masses[1..].iter().all(|&m| m == self.point_masses[1]) {
+            // Equal masses: the study's arithmetic, kept bit for bit.
+            0.5 * self.point_masses[1] * velocities.map(|v| v * v).sum::<f64>()
+        } else {
+            0.5 * velocities
+                .zip(&self.point_masses[1..])
+                .map(|(v, m)| m * v * v)
+                .sum::<f64>()
+        }
+    }
+
+    /// Whether any segment has parallel damping.
+    pub fn has_damping(&self) -> bool {
+        self.segments.iter().any(|s| s.damping != 0.0)
     }
 
     /// Elastic energy stored in the parallel elastic elements (up to the
     /// constant that makes it zero for infinitely short segments), J.
     pub fn passive_energy(&self, y: &[f64]) -> f64 {
         (0..self.segments())
-            .map(|i| self.passive_curve.energy(self.segment_kinematics(y, i).0))
+            .map(|i| self.segments[i].f0 * self.passive_curve.energy(self.segment_kinematics(y, i).0))
             .sum::<f64>()
-            * self.f0
             * self.l0
     }
+
 
     /// Most negative segment strain and its segment (0-based).
     pub fn min_strain(&self, y: &[f64]) -> (f64, usize) {
@@ -198,7 +340,11 @@ impl Chain {
         let i = self.segments() - 1;
         let (strain, rate) = self.segment_kinematics(y, i);
         (strain > -1.0).then(|| {
-            (self.external_force - self.segment_force(strain, rate).force) / self.point_mass
+            let a = self.activation_level(y);
+            // Divided, not multiplied by `inv_mass`: the peak is located on
+            // this value, and the study's results are kept bit for bit.
+            (self.end.force() - self.segment_force(i, strain, rate, a).force)
+                / self.point_masses[i + 1]
         })
     }
 }
@@ -214,46 +360,79 @@ impl Chain {
         y: &[f64],
         mut add: impl FnMut(usize, usize, f64, f64),
     ) -> Result<(), DomainError> {
-        let inv_ml0 = 1.0 / (self.point_mass * self.l0);
+        let act = self.activation_level(y);
         for i in 0..self.segments() {
             let (strain, rate) = self.segment_kinematics(y, i);
             self.check_segment(t, i, strain)?;
-            let sf = self.segment_force(strain, rate);
+            let sf = self.segment_force(i, strain, rate, act);
+            let law = &self.segments[i];
             let d_rate = if rate.abs() < self.kink_band {
-                self.f0
-                    * self.activation
+                law.f0
+                    * (law.weight * act)
                     * self.active_curve.value(strain)
-                    * self.fv.kink_mean_slope()
+                    * law.force_velocity.kink_mean_slope()
+                    + law.damping
             } else {
                 sf.d_strain_rate
             };
-            let (ke, kv) = (sf.d_strain * inv_ml0, d_rate * inv_ml0);
             // Segment i joins point i (moving index i - 1) and point i + 1
             // (moving index i); strain = (x_{i+1} - x_i - l0) / l0.
             if i > 0 {
                 // Point i is pulled by +F.
+                let inv_ml0 = self.inv_ml0(i - 1);
+                let (ke, kv) = (sf.d_strain * inv_ml0, d_rate * inv_ml0);
                 add(i - 1, i, ke, kv);
                 add(i - 1, i - 1, -ke, -kv);
-                // Point i + 1 is pulled by -F.
+            }
+            // Point i + 1 is pulled by -F.
+            let inv_ml0 = self.inv_ml0(i);
+            let (ke, kv) = (sf.d_strain * inv_ml0, d_rate * inv_ml0);
+            if i > 0 {
                 add(i, i - 1, ke, kv);
             }
             add(i, i, -ke, -kv);
         }
         Ok(())
     }
+
+    /// `1 / (m l0)` of moving mass `k`, computed as the study's code always
+    /// has (so that a homogeneous chain keeps its exact arithmetic).
+    #[inline]
+    fn inv_ml0(&self, k: usize) -> f64 {
+        1.0 / (self.point_masses[k + 1] * self.l0)
+    }
+}
+
+impl crate::solve::Piecewise for Chain {
+    fn next_breakpoint(&self, t: f64) -> Option<f64> {
+        Chain::next_breakpoint(self, t)
+    }
+    fn enter_piece(&self, t: f64) {
+        Chain::enter_piece(self, t)
+    }
+    fn input(&self, t: f64) -> f64 {
+        self.excitation(t)
+    }
 }
 
 impl OdeSystem for Chain {
     fn dim(&self) -> usize {
-        2 * self.segments()
+        self.mechanical_dim() + self.driver_dim()
     }
 
     fn bandwidth(&self) -> Bandwidth {
         Bandwidth { lower: 3, upper: 2 }
     }
 
+    fn driver_dim(&self) -> usize {
+        match self.activation {
+            ActivationSource::Constant(_) => 0,
+            ActivationSource::Dynamic(_) => 1,
+        }
+    }
+
     fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError> {
-        let inv_m = 1.0 / self.point_mass;
+        let act = self.activation_level(y);
         for p in 1..self.masses {
             dy[2 * (p - 1)] = y[2 * (p - 1) + 1];
             dy[2 * (p - 1) + 1] = 0.0;
@@ -261,15 +440,18 @@ impl OdeSystem for Chain {
         for i in 0..self.segments() {
             let (strain, rate) = self.segment_kinematics(y, i);
             self.check_segment(t, i, strain)?;
-            let f = self.segment_force(strain, rate).force * inv_m;
+            let force = self.segment_force(i, strain, rate, act).force;
             // Tension pulls point i towards +x and point i + 1 towards -x.
             if i > 0 {
-                dy[2 * (i - 1) + 1] += f;
+                dy[2 * (i - 1) + 1] += force * self.inv_mass[i - 1];
             }
-            dy[2 * i + 1] -= f;
+            dy[2 * i + 1] -= force * self.inv_mass[i];
         }
-        let last = dy.len() - 1;
-        dy[last] += self.external_force * inv_m;
+        let last = self.mechanical_dim() - 1;
+        dy[last] += self.end.force() * self.inv_mass[self.segments() - 1];
+        if let Some(d) = self.dynamics() {
+            dy[last + 1] = d.rate(self.excitation(t), act);
+        }
         Ok(())
     }
 
@@ -293,6 +475,32 @@ impl OdeSystem for Chain {
         })
     }
 
+    /// The activation column: `dF_i/da` moves both neighbours of segment
+    /// i; and `d(da/dt)/da`.
+    fn driver_jacobian(
+        &self,
+        t: f64,
+        y: &[f64],
+        coupling: &mut [f64],
+        block: &mut [f64],
+    ) -> Result<(), DomainError> {
+        let Some(d) = self.dynamics() else {
+            return Ok(());
+        };
+        let act = self.activation_level(y);
+        for i in 0..self.segments() {
+            let (strain, rate) = self.segment_kinematics(y, i);
+            self.check_segment(t, i, strain)?;
+            let df = self.segment_force(i, strain, rate, act).d_activation;
+            if i > 0 {
+                coupling[2 * (i - 1) + 1] += df * self.inv_mass[i - 1];
+            }
+            coupling[2 * i + 1] -= df * self.inv_mass[i];
+        }
+        block[0] = d.rate_slope(self.excitation(t));
+        Ok(())
+    }
+
     fn second_order_bandwidth(&self) -> Option<Bandwidth> {
         Some(Bandwidth { lower: 1, upper: 1 })
     }
@@ -314,7 +522,7 @@ impl OdeSystem for Chain {
 
     fn quadrature_dim(&self) -> usize {
         if self.energy_accounting {
-            3
+            work::COUNT
         } else {
             0
         }
@@ -322,19 +530,22 @@ impl OdeSystem for Chain {
 
     fn quadrature(&self, _t: f64, y: &[f64], g: &mut [f64]) {
         // Power delivered to the masses by segment i is -F_i l0 epsdot_i.
-        let (mut active, mut passive) = (0.0, 0.0);
+        let act = self.activation_level(y);
+        let (mut active, mut passive, mut damping) = (0.0, 0.0, 0.0);
         for i in 0..self.segments() {
             let (strain, rate) = self.segment_kinematics(y, i);
             if strain <= -1.0 {
                 continue; // never in an accepted state: the rhs rejects it
             }
-            let sf = self.segment_force(strain, rate);
+            let sf = self.segment_force(i, strain, rate, act);
             active -= sf.active * self.l0 * rate;
             passive -= sf.passive * self.l0 * rate;
+            damping -= sf.damping * self.l0 * rate;
         }
         g[work::ACTIVE] = active;
         g[work::PASSIVE] = passive;
-        g[work::LOAD] = self.external_force * self.end_velocity(y);
+        g[work::LOAD] = self.end.force() * self.end_velocity(y);
+        g[work::DAMPING] = damping;
     }
 }
 
@@ -403,7 +614,7 @@ mod tests {
                         let scale = an
                             .abs()
                             .max(fd.abs())
-                            .max(1e-6 * chain.f0 / (chain.point_mass * chain.l0));
+                            .max(1e-6 * chain.f0 / (chain.point_mass(1) * chain.l0));
                         assert!(
                             (fd - an).abs() <= 1e-5 * scale,
                             "J[{i},{j}] = {an}, fd {fd} (N={masses})"
@@ -501,9 +712,9 @@ mod tests {
             let mut dy = vec![0.0; chain.dim()];
             chain.rhs(0.0, &y, &mut dy).unwrap();
             let dke: f64 = (0..chain.segments())
-                .map(|k| chain.point_mass * y[2 * k + 1] * dy[2 * k + 1])
+                .map(|k| chain.point_mass(k + 1) * y[2 * k + 1] * dy[2 * k + 1])
                 .sum();
-            let mut g = [0.0; 3];
+            let mut g = [0.0; work::COUNT];
             chain.quadrature(0.0, &y, &mut g);
             let total = g.iter().sum::<f64>();
             assert!(

@@ -63,17 +63,32 @@ pub struct ForceVelocity {
     pub epsdot0: f64,
     /// Curvature `k` of the hyperbola, positive.
     pub curvature: f64,
-    /// Slope factor of the lengthening branch (7.56 in the source).
+    /// Slope factor `c` of the lengthening branch (7.56 in the source).
     pub eccentric_slope: f64,
+    /// Plateau constant `p` of the lengthening branch (1.5 in the source).
+    pub eccentric_plateau: f64,
+    /// Gain `g` of the lengthening branch (0.5 in the source); continuity
+    /// at zero rate needs `p - g = 1`.
+    pub eccentric_gain: f64,
 }
 
+/// The source's constants of the lengthening branch of Fv:
+/// `Fv = 1.5 - 0.5 (1 + x) / (1 - 7.56 x / k)`.
+pub const ECCENTRIC_PLATEAU: f64 = 1.5;
+/// See [`ECCENTRIC_PLATEAU`].
+pub const ECCENTRIC_GAIN: f64 = 0.5;
+/// See [`ECCENTRIC_PLATEAU`].
+pub const ECCENTRIC_SLOPE: f64 = 7.56;
+
 impl ForceVelocity {
-    /// A curve with the source's eccentric constant 7.56.
+    /// A curve with the source's eccentric constants (1.5, 0.5, 7.56).
     pub fn new(epsdot0: f64, curvature: f64) -> Self {
         Self {
             epsdot0,
             curvature,
-            eccentric_slope: 7.56,
+            eccentric_slope: ECCENTRIC_SLOPE,
+            eccentric_plateau: ECCENTRIC_PLATEAU,
+            eccentric_gain: ECCENTRIC_GAIN,
         }
     }
 
@@ -95,8 +110,8 @@ impl ForceVelocity {
         } else {
             let c = self.eccentric_slope / k;
             let den = 1.0 - c * x;
-            let value = 1.5 - 0.5 * (1.0 + x) / den;
-            let dvalue_dx = -0.5 * (1.0 + c) / (den * den);
+            let value = self.eccentric_plateau - self.eccentric_gain * (1.0 + x) / den;
+            let dvalue_dx = -self.eccentric_gain * (1.0 + c) / (den * den);
             (value, dvalue_dx / self.epsdot0)
         }
     }
@@ -113,7 +128,7 @@ impl ForceVelocity {
     pub fn kink_mean_slope(&self) -> f64 {
         let k = self.curvature;
         let shortening = -(1.0 + 1.0 / k);
-        let lengthening = -0.5 * (1.0 + self.eccentric_slope / k);
+        let lengthening = -self.eccentric_gain * (1.0 + self.eccentric_slope / k);
         0.5 * (shortening + lengthening) / self.epsdot0
     }
 

@@ -1,11 +1,18 @@
-//! The mass-enhanced Hill-type muscle (MODEL.md sections 1-5): curves,
-//! fibre types, geometry and scaling, and the chain of point masses as an
-//! ODE system.
+//! The mass-enhanced Hill-type muscle (docs/model.md sections 1-5 and
+//! 8-10): curves, per-segment laws, what drives the chain (excitation and
+//! activation dynamics), what holds its end, geometry and scaling, and the
+//! chain of point masses as an ODE system built from those values.
 
 pub mod chain;
 pub mod curves;
+pub mod drive;
+pub mod ends;
+pub mod laws;
 pub mod muscle;
 
 pub use chain::Chain;
 pub use curves::{ActiveForceLength, ForceVelocity, PassiveForceLength};
-pub use muscle::{Fibre, MuscleSpec, BASE_MUSCLE};
+pub use drive::{ActivationDynamics, Excitation, Piece};
+pub use ends::EndCondition;
+pub use laws::{ForceVelocityLaw, SegmentLaw};
+pub use muscle::{Fibre, FibreKind, MuscleSpec, Profiles, BASE_MUSCLE};

@@ -1,16 +1,55 @@
 //! Fibre types, the base muscle (rat plantaris) and its geometric scaling,
 //! resolved into one validated [`MuscleSpec`] in SI units.
 
-use super::curves::{ActiveForceLength, ForceVelocity, PassiveForceLength};
+use super::curves::{
+    ActiveForceLength, ForceVelocity, PassiveForceLength, ECCENTRIC_GAIN, ECCENTRIC_PLATEAU,
+    ECCENTRIC_SLOPE,
+};
+use super::drive::ActivationDynamics;
+use super::ends::EndCondition;
+use super::laws::{ForceVelocityLaw, SegmentLaw};
 use crate::error::ConfigError;
 use serde::Serialize;
 
+/// Which fibre constants a muscle uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FibreKind {
+    /// The slow preset.
+    Slow,
+    /// The fast preset.
+    Fast,
+    /// User-given `epsdot0` and curvature.
+    Custom,
+    /// A per-segment mix of the slow and fast presets (`fast-fraction`).
+    Mix,
+}
+
+impl FibreKind {
+    /// The lowercase name used in files.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            FibreKind::Slow => "slow",
+            FibreKind::Fast => "fast",
+            FibreKind::Custom => "custom",
+            FibreKind::Mix => "mix",
+        }
+    }
+}
+
+impl std::fmt::Display for FibreKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// Fibre type of a homogeneous muscle: its maximum unloaded strain rate and
-/// force-velocity curvature.
+/// force-velocity curvature. For a fibre mix, the segment-mean values,
+/// used to normalise the results and scale the tolerances.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Fibre {
-    /// `slow`, `fast` or `custom`.
-    pub name: String,
+    /// `slow`, `fast`, `custom` or `mix`.
+    pub name: FibreKind,
     /// Maximum unloaded strain rate, s^-1 (negative: shortening).
     pub epsdot0: f64,
     /// Curvature `k` of the force-velocity hyperbola.
@@ -21,7 +60,7 @@ impl Fibre {
     /// Slow fibres: `epsdot0 = -5 s^-1`, `k = 0.18`.
     pub fn slow() -> Self {
         Self {
-            name: "slow".into(),
+            name: FibreKind::Slow,
             epsdot0: -5.0,
             curvature: 0.18,
         }
@@ -30,7 +69,7 @@ impl Fibre {
     /// Fast fibres: `epsdot0 = -10 s^-1`, `k = 0.29`.
     pub fn fast() -> Self {
         Self {
-            name: "fast".into(),
+            name: FibreKind::Fast,
             epsdot0: -10.0,
             curvature: 0.29,
         }
@@ -66,7 +105,7 @@ impl Fibre {
             ));
         }
         Ok(Self {
-            name: "custom".into(),
+            name: FibreKind::Custom,
             epsdot0,
             curvature,
         })
@@ -131,6 +170,45 @@ pub struct MuscleSpec {
     pub passive_curve: PassiveForceLength,
     /// Slope constant of the lengthening branch of Fv (7.56).
     pub eccentric_slope: f64,
+    /// Plateau constant of the lengthening branch of Fv (1.5).
+    pub eccentric_plateau: f64,
+    /// Gain of the lengthening branch of Fv (0.5).
+    pub eccentric_gain: f64,
+    /// Parallel damping `d` (dimensionless, >= 0): each segment adds
+    /// `F0_n d epsdot / |epsdot0_n|`.
+    pub damping: f64,
+    /// Per-segment and per-mass variations (docs/model.md 10).
+    pub profiles: Profiles,
+    /// Extra mass as a fraction of the muscle's own mass, spread like the
+    /// mass profile.
+    pub added_mass: f64,
+    /// Activation dynamics driven by an excitation; `None`: the constant
+    /// activation `activation` (the study).
+    pub drive: Option<ActivationDynamics>,
+}
+
+/// Per-segment (`N - 1` values) and per-mass (`N` values) variations of a
+/// heterogeneous muscle; `None` is the homogeneous muscle.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Profiles {
+    /// Activation weights `w_n` in [0, 1], per segment.
+    pub activation_weights: Option<Vec<f64>>,
+    /// Fast-fibre fractions `phi_n` in [0, 1], per segment.
+    pub fast_fraction: Option<Vec<f64>>,
+    /// Relative cross-sections `alpha_n > 0`, per segment.
+    pub area: Option<Vec<f64>>,
+    /// Relative masses `mu_n > 0`, per mass (the fixed one included).
+    pub mass: Option<Vec<f64>>,
+}
+
+impl Profiles {
+    /// Whether every profile is absent (a homogeneous muscle).
+    pub fn is_homogeneous(&self) -> bool {
+        self.activation_weights.is_none()
+            && self.fast_fraction.is_none()
+            && self.area.is_none()
+            && self.mass.is_none()
+    }
 }
 
 impl MuscleSpec {
@@ -189,7 +267,13 @@ impl MuscleSpec {
             load,
             active_curve: ActiveForceLength::default(),
             passive_curve: PassiveForceLength::default(),
-            eccentric_slope: 7.56,
+            eccentric_slope: ECCENTRIC_SLOPE,
+            eccentric_plateau: ECCENTRIC_PLATEAU,
+            eccentric_gain: ECCENTRIC_GAIN,
+            damping: 0.0,
+            profiles: Profiles::default(),
+            added_mass: 0.0,
+            drive: None,
         })
     }
 
@@ -209,9 +293,83 @@ impl MuscleSpec {
         self.max_stress * self.area
     }
 
-    /// Mass of each point mass, `M / N`, kg.
+    /// Mass of each point mass of a homogeneous muscle without added mass,
+    /// `M / N`, kg.
     pub fn point_mass(&self) -> f64 {
         self.mass() / self.masses as f64
+    }
+
+    /// The mass of every point, the fixed one first, kg:
+    /// `M (1 + added_mass) mu_n / sum(mu)` (docs/model.md 10).
+    pub fn point_masses(&self) -> Vec<f64> {
+        match &self.profiles.mass {
+            None if self.added_mass == 0.0 => vec![self.point_mass(); self.masses],
+            None => vec![self.mass() * (1.0 + self.added_mass) / self.masses as f64; self.masses],
+            Some(mu) => {
+                let total = self.mass() * (1.0 + self.added_mass);
+                let sum: f64 = mu.iter().sum();
+                mu.iter().map(|m| total * m / sum).collect()
+            }
+        }
+    }
+
+    /// The curve of one fibre type with this muscle's eccentric constants.
+    fn curve(&self, epsdot0: f64, curvature: f64) -> ForceVelocity {
+        ForceVelocity {
+            epsdot0,
+            curvature,
+            eccentric_slope: self.eccentric_slope,
+            eccentric_plateau: self.eccentric_plateau,
+            eccentric_gain: self.eccentric_gain,
+        }
+    }
+
+    /// The laws of every segment (docs/model.md 8 and 10).
+    pub fn segment_laws(&self) -> Vec<SegmentLaw> {
+        let segments = self.masses - 1;
+        let f0 = self.max_isometric_force();
+        let at = |p: &Option<Vec<f64>>, i: usize| p.as_ref().map(|v| v[i]);
+        (0..segments)
+            .map(|i| {
+                let force_velocity = match at(&self.profiles.fast_fraction, i) {
+                    None => ForceVelocityLaw::Single(self.force_velocity()),
+                    Some(phi) => {
+                        let (fast, slow) = (Fibre::fast(), Fibre::slow());
+                        ForceVelocityLaw::Mix {
+                            fast: self.curve(fast.epsdot0, fast.curvature),
+                            slow: self.curve(slow.epsdot0, slow.curvature),
+                            fast_fraction: phi,
+                        }
+                    }
+                };
+                let f0_n = match at(&self.profiles.area, i) {
+                    None => f0,
+                    Some(alpha) => f0 * alpha,
+                };
+                SegmentLaw {
+                    f0: f0_n,
+                    weight: at(&self.profiles.activation_weights, i).unwrap_or(1.0),
+                    force_velocity,
+                    damping: f0_n * self.damping / force_velocity.epsdot0().abs(),
+                }
+            })
+            .collect()
+    }
+
+    /// The end condition of the study's protocols: the load.
+    pub fn end_condition(&self) -> EndCondition {
+        EndCondition::ConstantForce {
+            force: self.load * self.max_isometric_force(),
+        }
+    }
+
+    /// The activation the massless reference uses: `activation` when it is
+    /// constant, else the steady activation of the largest excitation.
+    pub fn reference_activation(&self) -> f64 {
+        match &self.drive {
+            None => self.activation,
+            Some(d) => d.steady_state(d.excitation.max_level()),
+        }
     }
 
     /// Optimal segment length `l0 = L0 / (N - 1)`, m.
@@ -228,20 +386,59 @@ impl MuscleSpec {
 
     /// The force-velocity curve of this muscle's fibres.
     pub fn force_velocity(&self) -> ForceVelocity {
-        ForceVelocity {
-            epsdot0: self.fibre.epsdot0,
-            curvature: self.fibre.curvature,
-            eccentric_slope: self.eccentric_slope,
-        }
+        self.curve(self.fibre.epsdot0, self.fibre.curvature)
     }
 
     /// Strain rate of a massless muscle at strain `eps` under this load:
     /// solves `q Fa(eps) Fv(epsdot) + Fp(eps) = load`. `None` when the load
     /// is not below the isometric force there (no shortening).
+    ///
+    /// A massless chain carries the load in every segment, so for a
+    /// heterogeneous muscle each segment's rate solves its own force
+    /// balance `F0_n (w_n q Fa Fv_n + Fp) + c_n epsdot_n = Fe`, and the
+    /// muscle's rate is their mean (equal optimal lengths).
     pub fn massless_strain_rate(&self, eps: f64) -> Option<f64> {
-        let active = self.activation * self.active_curve.value(eps);
-        let fv_needed = (self.load - self.passive_curve.value(eps)) / active;
-        (fv_needed < 1.0).then(|| self.force_velocity().inverse_shortening(fv_needed))
+        let q = self.reference_activation();
+        if self.profiles.is_homogeneous() && self.damping == 0.0 {
+            let active = q * self.active_curve.value(eps);
+            let fv_needed = (self.load - self.passive_curve.value(eps)) / active;
+            return (fv_needed < 1.0).then(|| self.force_velocity().inverse_shortening(fv_needed));
+        }
+        let (fa, fp) = (self.active_curve.value(eps), self.passive_curve.value(eps));
+        let fe = self.load * self.max_isometric_force();
+        let rates: Option<Vec<f64>> = self
+            .segment_laws()
+            .iter()
+            .map(|s| {
+                let balance = |r: f64| {
+                    s.f0 * (s.weight * q * fa * s.force_velocity.eval(r).0 + fp) + s.damping * r - fe
+                };
+                if s.damping == 0.0 {
+                    let active = s.weight * q * fa;
+                    let fv_needed = (fe / s.f0 - fp) / active;
+                    return (active > 0.0 && fv_needed < 1.0)
+                        .then(|| s.force_velocity.inverse_shortening(fv_needed));
+                }
+                if balance(0.0) <= 0.0 {
+                    return None;
+                }
+                let mut lo = s.force_velocity.epsdot0();
+                for _ in 0..60 {
+                    if balance(lo) < 0.0 {
+                        let tol = 1e-15 * lo.abs();
+                        let (g_lo, g_hi) = (balance(lo), balance(0.0));
+                        return Some(crate::solve::events::brent_root(balance, lo, 0.0, g_lo, g_hi, tol, 200));
+                    }
+                    lo *= 2.0;
+                }
+                None
+            })
+            .collect();
+        let rates = rates?;
+        if rates.iter().all(|&r| r == rates[0]) {
+            return Some(rates[0]);
+        }
+        Some(rates.iter().sum::<f64>() / rates.len() as f64)
     }
 }
 

@@ -3,6 +3,7 @@
 
 use super::{finite, SIGN_CONVENTION};
 use crate::error::Error;
+use crate::model::chain::work;
 use crate::model::Chain;
 use crate::protocol::Trajectory;
 
@@ -30,6 +31,17 @@ fn mass_columns(chain: &Chain, traj: &Trajectory, l0_muscle: f64) -> Columns {
     ] {
         names.push(extra.to_string());
     }
+    // Columns of the extensions appear only when the model has them, so
+    // the study's files keep their layout.
+    let damping = chain.has_damping();
+    let dynamics = chain.dynamics().is_some();
+    if damping {
+        names.push("work_damping_j".into());
+    }
+    if dynamics {
+        names.push("excitation".into());
+        names.push("activation".into());
+    }
     let rows = (0..traj.len())
         .map(|k| {
             let (y, dy) = (traj.state(k), traj.derivative(k));
@@ -37,15 +49,22 @@ fn mass_columns(chain: &Chain, traj: &Trajectory, l0_muscle: f64) -> Columns {
             for p in 1..n {
                 row.extend([y[2 * (p - 1)], y[2 * (p - 1) + 1], dy[2 * (p - 1) + 1]]);
             }
-            let w = traj.work[k];
+            let w = traj.quadratures_at(k);
             row.extend([
                 chain.length(y),
                 chain.end_velocity(y) / l0_muscle,
                 chain.kinetic_energy(y),
-                w[0],
-                w[1],
-                w[2],
+                w[work::ACTIVE],
+                w[work::PASSIVE],
+                w[work::LOAD],
             ]);
+            if damping {
+                row.push(w[work::DAMPING]);
+            }
+            if dynamics {
+                row.push(traj.input[k]);
+                row.push(chain.activation_level(y));
+            }
             row
         })
         .collect();
@@ -63,9 +82,9 @@ fn segment_columns(chain: &Chain, traj: &Trajectory) -> Columns {
         .map(|k| {
             let y = traj.state(k);
             let mut row = vec![traj.t[k]];
-            for i in 0..chain.segments() {
+            for (i, sf) in chain.segment_forces(y).iter().enumerate() {
                 let (e, r) = chain.segment_kinematics(y, i);
-                row.extend([e, r, chain.segment_force(e, r).force]);
+                row.extend([e, r, sf.force]);
             }
             row
         })

@@ -3,9 +3,11 @@
 //! their metrics.
 
 pub mod contraction;
+pub mod events;
 pub mod prestretch;
 
-pub use contraction::{Contraction, EnergyBalance, Peak, StopReason, Trajectory};
+pub use contraction::{Contraction, EnergyBalance, Peak, StopReason};
+pub use events::Trajectory;
 
 use crate::config::{ProtocolKind, SimulationPlan};
 use crate::error::SimulationError;

@@ -41,22 +41,51 @@ pub struct Bandwidth {
 
 /// A first-order system `y' = f(t, y)` with a banded Jacobian.
 pub trait OdeSystem {
-    /// Number of unknowns.
+    /// Number of unknowns, the [`OdeSystem::driver_dim`] trailing ones
+    /// included.
     fn dim(&self) -> usize;
 
-    /// Bandwidth of `df/dy`.
+    /// Bandwidth of `df/dy` restricted to the leading (non-driver) states.
     fn bandwidth(&self) -> Bandwidth;
+
+    /// Number of trailing *driver* states: states whose derivatives do not
+    /// depend on the leading ones (for the muscle: the activation, driven by
+    /// a prescribed excitation). The Jacobian is then block upper
+    /// triangular, `[[A, C], [0, D]]` with `A` banded (see
+    /// [`OdeSystem::jacobian`]) and `C`, `D` dense but thin (see
+    /// [`OdeSystem::driver_jacobian`]), and a Newton solve stays O(n): the
+    /// small driver block first, then the banded block with `C x_driver`
+    /// moved to the right-hand side. Default 0.
+    fn driver_dim(&self) -> usize {
+        0
+    }
+
+    /// For a system with [`OdeSystem::driver_dim`] `m > 0`: writes
+    /// `C = d f_lead / d y_driver` (`(dim - m) x m`, column-major) into
+    /// `coupling` and `D = d f_driver / d y_driver` (`m x m`, column-major)
+    /// into `block`, both zeroed on entry.
+    fn driver_jacobian(
+        &self,
+        _t: f64,
+        _y: &[f64],
+        _coupling: &mut [f64],
+        _block: &mut [f64],
+    ) -> Result<(), DomainError> {
+        Ok(())
+    }
 
     /// Writes `f(t, y)` into `dy`.
     fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError>;
 
-    /// Writes `df/dy` at `(t, y)` into `jac` (already zeroed, with this
-    /// system's bandwidth).
+    /// Writes `df/dy` of the leading states at `(t, y)` into `jac`
+    /// (already zeroed, of order `dim - driver_dim`, with this system's
+    /// bandwidth).
     fn jacobian(&self, t: f64, y: &[f64], jac: &mut BandMatrix<f64>) -> Result<(), DomainError>;
 
     /// For a second-order system `x' = v, v' = a(t, x, v)` whose state
-    /// interleaves `[x1, v1, x2, v2, ...]`, the bandwidth of `da/dx` and
-    /// `da/dv` (each of order `dim / 2`). The integrator then solves its
+    /// interleaves `[x1, v1, x2, v2, ...]` (before any driver states), the
+    /// bandwidth of `da/dx` and `da/dv` (each of order
+    /// `(dim - driver_dim) / 2`). The integrator then solves its
     /// Newton systems in half size: `(s^2 I - s da/dv - da/dx) dx = ...`.
     /// `None` (the default): a general first-order system.
     fn second_order_bandwidth(&self) -> Option<Bandwidth> {
@@ -87,6 +116,18 @@ pub trait OdeSystem {
 
     /// Writes the quadrature integrands `g(t, y)`.
     fn quadrature(&self, _t: f64, _y: &[f64], _g: &mut [f64]) {}
+}
+
+/// A system whose right-hand side is piecewise in time: an event loop stops
+/// at every breakpoint and moves the system onto its next piece.
+pub trait Piecewise {
+    /// The first breakpoint strictly after `t`.
+    fn next_breakpoint(&self, t: f64) -> Option<f64>;
+    /// Switches to the piece that starts at `t`.
+    fn enter_piece(&self, t: f64);
+    /// The input (for the muscle: the excitation) at `t` on the current
+    /// piece, recorded with the trajectory.
+    fn input(&self, t: f64) -> f64;
 }
 
 /// Why an integration stopped early.

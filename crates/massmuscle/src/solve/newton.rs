@@ -10,6 +10,13 @@
 //!   `dv = s dx - r_x`: a system of half the size whose band is that of
 //!   `A_x`, `A_v` (tridiagonal for a chain). The same solution, with about
 //!   a fifth of the work.
+//!
+//! Any of the three may carry a **border**: trailing driver states (see
+//! [`OdeSystem::driver_dim`]) whose derivatives do not depend on the
+//! leading ones. `J = [[A, C], [0, D]]` is block upper triangular, so
+//! `(s I - J) x = r` is solved as `(s I - D) x_d = r_d`, then
+//! `(s I - A) x_l = r_l + C x_d` in the leading layout: the band (and the
+//! half-size second-order system) stays, at O(n m) extra work.
 
 use super::banded::{BandLu, BandMatrix, Scalar, SingularMatrix};
 use super::{DomainError, OdeSystem};
@@ -36,9 +43,64 @@ enum Layout {
     },
 }
 
+/// The driver block of a bordered Newton system (see the module docs).
+struct Border {
+    /// Number of driver states `m`.
+    m: usize,
+    /// `C`, `(n_lead x m)` column-major.
+    coupling: Vec<f64>,
+    /// `D`, `(m x m)` column-major.
+    block: Vec<f64>,
+    lu_real: BandLu<f64>,
+    lu_complex: BandLu<Complex64>,
+}
+
+impl Border {
+    fn new(n_lead: usize, m: usize) -> Self {
+        let w = m.saturating_sub(1);
+        Self {
+            m,
+            coupling: vec![0.0; n_lead * m],
+            block: vec![0.0; m * m],
+            lu_real: BandLu::new(m, w, w),
+            lu_complex: BandLu::new(m, w, w),
+        }
+    }
+
+    fn factor(&mut self, shift_real: f64, shift_complex: Complex64) -> Result<(), SingularMatrix> {
+        let (m, w, d) = (self.m, self.m - 1, &self.block);
+        // Entry (i, j) of `shift I - D`.
+        let shifted = |shift: Complex64, i: usize, j: usize| {
+            let diagonal = if i == j { shift } else { Complex64::new(0.0, 0.0) };
+            diagonal - d[j * m + i]
+        };
+        let real = Complex64::new(shift_real, 0.0);
+        self.lu_real
+            .factor_with(w, w, |i, j| shifted(real, i, j).re)?;
+        self.lu_complex
+            .factor_with(w, w, |i, j| shifted(shift_complex, i, j))
+    }
+
+    /// Solves the driver rows of `b` in place and moves `C x_d` into the
+    /// leading rows; returns the leading part, still to be solved.
+    fn eliminate<'b, T: Scalar>(&self, lu: &BandLu<T>, b: &'b mut [T]) -> &'b mut [T] {
+        let n_lead = b.len() - self.m;
+        let (lead, tail) = b.split_at_mut(n_lead);
+        lu.solve(tail);
+        for (j, &xd) in tail.iter().enumerate() {
+            let column = &self.coupling[j * n_lead..(j + 1) * n_lead];
+            for (l, &c) in lead.iter_mut().zip(column) {
+                *l = *l + T::from_real(c) * xd;
+            }
+        }
+        lead
+    }
+}
+
 /// Jacobian storage and the two factorisations.
 pub(crate) struct NewtonMatrices {
     layout: Layout,
+    border: Option<Border>,
     lu_real: BandLu<f64>,
     lu_complex: BandLu<Complex64>,
     shift_real: f64,
@@ -49,8 +111,10 @@ pub(crate) struct NewtonMatrices {
 
 impl NewtonMatrices {
     pub fn new<S: OdeSystem + ?Sized>(sys: &S, choice: LinearAlgebra) -> Self {
-        let n = sys.dim();
+        let m = sys.driver_dim();
+        let n = sys.dim() - m;
         let bw = sys.bandwidth();
+        let border = (m > 0).then(|| Border::new(n, m));
         let reduced = match choice {
             LinearAlgebra::Auto => sys.second_order_bandwidth().filter(|_| n % 2 == 0),
             _ => None,
@@ -59,6 +123,7 @@ impl NewtonMatrices {
             Some(b) => {
                 let m = n / 2;
                 Self {
+                    border,
                     layout: Layout::SecondOrder {
                         ax: BandMatrix::zeros(m, b.lower, b.upper),
                         av: BandMatrix::zeros(m, b.lower, b.upper),
@@ -78,6 +143,7 @@ impl NewtonMatrices {
                     (bw.lower, bw.upper)
                 };
                 Self {
+                    border,
                     layout: Layout::Full {
                         jac: BandMatrix::zeros(n, bw.lower, bw.upper),
                     },
@@ -99,6 +165,11 @@ impl NewtonMatrices {
         t: f64,
         y: &[f64],
     ) -> Result<(), DomainError> {
+        if let Some(b) = self.border.as_mut() {
+            b.coupling.iter_mut().for_each(|x| *x = 0.0);
+            b.block.iter_mut().for_each(|x| *x = 0.0);
+            sys.driver_jacobian(t, y, &mut b.coupling, &mut b.block)?;
+        }
         match &mut self.layout {
             Layout::Full { jac } => {
                 jac.fill_zero();
@@ -120,6 +191,9 @@ impl NewtonMatrices {
     ) -> Result<(), SingularMatrix> {
         self.shift_real = shift_real;
         self.shift_complex = shift_complex;
+        if let Some(b) = self.border.as_mut() {
+            b.factor(shift_real, shift_complex)?;
+        }
         match &self.layout {
             Layout::Full { jac } => {
                 self.lu_real.factor_shifted(shift_real, jac)?;
@@ -147,6 +221,10 @@ impl NewtonMatrices {
     /// Solves `(shift_real I - J) x = b` in place.
     pub fn solve_real(&mut self, b: &mut [f64]) {
         let shift = self.shift_real;
+        let b = match &self.border {
+            Some(border) => border.eliminate(&border.lu_real, b),
+            None => b,
+        };
         match &self.layout {
             Layout::Full { .. } => self.lu_real.solve(b),
             Layout::SecondOrder { av, .. } => {
@@ -158,6 +236,10 @@ impl NewtonMatrices {
     /// Solves `(shift_complex I - J) x = b` in place.
     pub fn solve_complex(&mut self, b: &mut [Complex64]) {
         let shift = self.shift_complex;
+        let b = match &self.border {
+            Some(border) => border.eliminate(&border.lu_complex, b),
+            None => b,
+        };
         match &self.layout {
             Layout::Full { .. } => self.lu_complex.solve(b),
             Layout::SecondOrder { av, .. } => {

@@ -485,6 +485,27 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
         true
     }
 
+    /// Restarts at the current time after a discontinuity of the system (a
+    /// breakpoint: the caller has switched the right-hand side to its next
+    /// piece). `f` is evaluated afresh, the collocation polynomial of the
+    /// step before is not used to predict across the discontinuity, and the
+    /// Jacobian is re-evaluated before the next step.
+    pub fn restart(&mut self) -> Result<(), SolverError> {
+        self.stats.rhs_evals += 1;
+        self.sys
+            .rhs(self.t, &self.y, &mut self.f0)
+            .map_err(|e| SolverError::StepSizeTooSmall {
+                t: self.t,
+                h: self.h,
+                cause: Some(e),
+            })?;
+        self.cont_valid = false;
+        self.can_rewind = false;
+        self.jac_current = false;
+        self.recompute_jac = true;
+        Ok(())
+    }
+
     fn update_scal(&mut self) {
         for i in 0..self.n {
             self.scal[i] = self.atol[i] + self.rtol * self.y[i].abs();

@@ -49,7 +49,7 @@ pub fn run_study(
 
     // Figure S1: N masses, fast, 1.05 g, activation 0.2, load 0.01 F0.
     let plan = SimulationConfig {
-        fibre: Some("fast".into()),
+        fibre: Some(crate::config::FibrePreset::Fast),
         scale: Some(1.0),
         activation: Some(0.2),
         masses: Some(masses),

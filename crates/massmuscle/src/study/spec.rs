@@ -28,6 +28,12 @@ pub struct SweepSpec {
     pub points: Vec<SweepPoint>,
 }
 
+/// Whether `key` takes a per-segment profile (a list is then one value,
+/// so a sweep over profiles lists lists: `[[1, 0.5, 0.2], [1, 1, 1]]`).
+fn is_profile(key: &str) -> bool {
+    crate::config::key(key).is_some_and(|k| k.kind == crate::config::KeyKind::Profile)
+}
+
 fn spec_error(key: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError {
     ConfigError::new(key, value, allowed)
 }
@@ -116,6 +122,10 @@ impl SweepSpec {
                     }
                     swept.push((key, values));
                 }
+                // A profile's gradient `{ from, to }` is one value.
+                Value::Table(gradient) if is_profile(&key) && !gradient.contains_key("step") => {
+                    fixed.insert(key, Value::Table(gradient));
+                }
                 Value::Table(range) => {
                     let values = expand_range(&key, &range)?;
                     swept.push((key, values));
@@ -147,15 +157,7 @@ impl SweepSpec {
                     (key.clone(), v)
                 })
                 .collect();
-            let cfg: SimulationConfig = t.clone().try_into().map_err(|e: toml::de::Error| {
-                let msg = e.to_string();
-                let msg = msg.trim().replace('\n', " | ");
-                spec_error(
-                    "spec",
-                    msg,
-                    "keys of `massmuscle simulate` with values of the right type",
-                )
-            })?;
+            let cfg = SimulationConfig::from_table(t.clone())?;
             let plan = cfg.resolve().map_err(|mut e| {
                 e.value = format!("{} (at point {})", e.value, describe(&coordinates));
                 e

@@ -1,0 +1,911 @@
+//! User input: the keys shared by the TOML configuration, the CLI flags,
+//! sweep specs and the Python keyword arguments (one list, in [`keys`]),
+//! and their validation into a [`SimulationPlan`]. Every error names the
+//! key, the value and what is allowed.
+
+pub mod keys;
+
+pub use keys::{key, KeyKind, KeySpec, SimulationConfig, KEYS};
+
+use crate::error::ConfigError;
+use crate::model::drive::{ActivationDynamics, Excitation, ACTIVATION_BETA, ACTIVATION_TIME};
+use crate::model::muscle::{BaseMuscle, Fibre, FibreKind, MuscleSpec, Profiles, BASE_MUSCLE};
+use keys::range_error;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Default relative tolerance: the peak strain rate is then accurate to
+/// better than 1e-6 relative across the study grid (see the README's
+/// convergence table).
+pub const DEFAULT_RTOL: f64 = 1e-8;
+/// Default absolute tolerance, dimensionless: multiplied by `L0` for
+/// positions and by `L0 |epsdot0|` for velocities.
+pub const DEFAULT_ATOL: f64 = 1e-10;
+/// Default strain at which a contraction stops (docs/model.md 6, simulation I).
+pub const DEFAULT_STRAIN_LIMIT: f64 = -0.5;
+/// Default time limit in units of `1 / |epsdot0|`.
+pub const DEFAULT_TIME_LIMIT_UNITS: f64 = 100.0;
+/// Largest input file read (a configuration, a spec, an excitation table).
+pub const MAX_INPUT_BYTES: u64 = 16 << 20;
+
+/// Which experiment to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ProtocolKind {
+    /// Simulation I: isotonic contraction from optimal length.
+    Isotonic,
+    /// Simulation II: from a uniform prestretch, at rest.
+    Prestretch,
+}
+
+impl std::str::FromStr for ProtocolKind {
+    type Err = ConfigError;
+    fn from_str(s: &str) -> Result<Self, ConfigError> {
+        match s {
+            "isotonic" | "I" => Ok(Self::Isotonic),
+            "prestretch" | "II" => Ok(Self::Prestretch),
+            other => Err(ConfigError::new(
+                "protocol",
+                format!("{other:?}"),
+                "\"isotonic\" or \"prestretch\"",
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for ProtocolKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Isotonic => "isotonic",
+            Self::Prestretch => "prestretch",
+        })
+    }
+}
+
+/// The initial strain of simulation II.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum PrestretchSetting {
+    /// A fixed strain.
+    Fixed(f64),
+    /// `"auto"`: root-found so the velocity peak is at `L = L0`.
+    Word(PrestretchWord),
+}
+
+/// The word form of [`PrestretchSetting`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PrestretchWord {
+    /// Find the prestretch automatically.
+    Auto,
+}
+
+impl std::str::FromStr for PrestretchSetting {
+    type Err = ConfigError;
+    fn from_str(s: &str) -> Result<Self, ConfigError> {
+        if s == "auto" {
+            return Ok(Self::Word(PrestretchWord::Auto));
+        }
+        s.parse::<f64>().map(Self::Fixed).map_err(|_| {
+            ConfigError::new(
+                "prestretch",
+                format!("{s:?}"),
+                "\"auto\" or a strain in (0, 0.5], e.g. 0.1",
+            )
+        })
+    }
+}
+
+
+/// The fibre presets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FibrePreset {
+    /// epsdot0 = -5 1/s, k = 0.18.
+    Slow,
+    /// epsdot0 = -10 1/s, k = 0.29.
+    Fast,
+}
+
+impl FibrePreset {
+    /// The preset's constants.
+    pub fn fibre(&self) -> Fibre {
+        match self {
+            FibrePreset::Slow => Fibre::slow(),
+            FibrePreset::Fast => Fibre::fast(),
+        }
+    }
+}
+
+/// The kinds of excitation (docs/model.md 9).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ExcitationKind {
+    /// No activation dynamics: every segment at `activation`.
+    Constant,
+    /// On from `excitation-on` to `excitation-off`.
+    Step,
+    /// Periodic bursts.
+    Bursts,
+    /// From a CSV file.
+    Table,
+}
+
+/// A per-segment or per-mass profile as the user writes it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Profile {
+    /// The same value everywhere.
+    Scalar(f64),
+    /// One value per element.
+    List(Vec<f64>),
+    /// A linear gradient along the chain, from the fixed end.
+    Gradient(Gradient),
+}
+
+/// `{ from = X, to = Y }`: element `i` of `n` (1-based) takes
+/// `X + (Y - X) (i - 1) / (n - 1)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gradient {
+    /// Value of the first element (at the fixed end).
+    pub from: f64,
+    /// Value of the last element (at the free end).
+    pub to: f64,
+}
+
+impl Profile {
+    /// The `n` values of key `name`, each checked by `valid`.
+    pub fn expand(&self, name: &str, n: usize, valid: impl Fn(f64) -> bool) -> Result<Vec<f64>, ConfigError> {
+        let values = match self {
+            Profile::Scalar(x) => vec![*x; n],
+            Profile::List(v) => {
+                if v.len() != n {
+                    return Err(ConfigError::new(
+                        name,
+                        format!("a list of {} values", v.len()),
+                        format!("{n} values (one per {}), a number, or {{ from = X, to = Y }}", if name == "mass-profile" { "mass" } else { "segment" }),
+                    ));
+                }
+                v.clone()
+            }
+            Profile::Gradient(g) => (0..n)
+                .map(|i| {
+                    if n == 1 || i == 0 {
+                        g.from
+                    } else if i == n - 1 {
+                        g.to
+                    } else {
+                        g.from + (g.to - g.from) * i as f64 / (n - 1) as f64
+                    }
+                })
+                .collect(),
+        };
+        match values.iter().position(|&x| !(x.is_finite() && valid(x))) {
+            Some(i) => Err(ConfigError::new(
+                name,
+                format!("{} (element {} of {n})", values[i], i + 1),
+                keys::key(name).map_or("", |k| k.range),
+            )),
+            None => Ok(values),
+        }
+    }
+}
+
+/// Solver settings after validation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SolverSettings {
+    /// Relative tolerance.
+    pub rtol: f64,
+    /// Dimensionless absolute tolerance.
+    pub atol: f64,
+    /// Step limit.
+    pub max_steps: usize,
+}
+
+/// When a contraction ends.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StopRules {
+    /// Integrate to exactly this time (the peak is then the extremum over
+    /// `[0, t_end]`).
+    pub t_end: Option<f64>,
+    /// Time limit, s.
+    pub time_limit: f64,
+    /// Strain at which to stop.
+    pub strain_limit: f64,
+}
+
+/// A fully validated simulation request.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SimulationPlan {
+    /// The muscle.
+    pub muscle: MuscleSpec,
+    /// The solver.
+    pub solver: SolverSettings,
+    /// Stop rules.
+    pub stop: StopRules,
+    /// Which simulation.
+    pub protocol: ProtocolKind,
+    /// Prestretch for simulation II (`None` = auto).
+    pub prestretch: Option<f64>,
+    /// Integrate the energy terms (work of segments and load).
+    pub energy: bool,
+    /// The excitation table's file, as given (its rows are in the muscle).
+    pub excitation_file: Option<String>,
+}
+
+
+/// Reads a user's input file: a regular file of at most
+/// [`MAX_INPUT_BYTES`], as UTF-8. `key` names the setting that gave it.
+pub fn read_input_file(path: &Path, key: &str) -> Result<String, ConfigError> {
+    let fail = |why: String| ConfigError::new(key, path.display(), why);
+    let meta = std::fs::metadata(path).map_err(|e| fail(format!("a readable file ({e})")))?;
+    if !meta.is_file() {
+        return Err(fail("a regular file (this is not one)".into()));
+    }
+    if meta.len() > MAX_INPUT_BYTES {
+        return Err(fail(format!(
+            "a file of at most {} MiB (this one has {} bytes)",
+            MAX_INPUT_BYTES >> 20,
+            meta.len()
+        )));
+    }
+    let bytes = std::fs::read(path).map_err(|e| fail(format!("a readable file ({e})")))?;
+    String::from_utf8(bytes).map_err(|_| fail("a UTF-8 text file".into()))
+}
+
+/// The 1-based line of `text` on which key `name` is set, if it is.
+fn line_of(text: &str, name: &str) -> Option<usize> {
+    text.lines().position(|l| {
+        let l = l.trim_start().trim_start_matches('[').trim_start_matches('"');
+        l.strip_prefix(name).is_some_and(|rest| {
+            let rest = rest.trim_start_matches('"').trim_start();
+            rest.starts_with('=') || rest.starts_with(']')
+        })
+    }).map(|i| i + 1)
+}
+
+/// Reads an excitation table: `time_s,excitation` rows (a header line and
+/// `#` comments allowed), times finite and strictly increasing, values in
+/// [0, 1].
+pub fn read_excitation_table(path: &Path) -> Result<Excitation, ConfigError> {
+    const KEY: &str = "excitation-file";
+    let text = read_input_file(path, KEY)?;
+    let (mut t, mut u) = (vec![], vec![]);
+    for (k, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let fail = |why: &str| ConfigError::new(KEY, format!("{}: line {}: {line:?}", path.display(), k + 1), why);
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        let parsed: Option<Vec<f64>> = fields.iter().map(|f| f.parse::<f64>().ok()).collect();
+        match parsed {
+            None if t.is_empty() && u.is_empty() && k == text.lines().position(|l| !l.trim().is_empty() && !l.trim().starts_with('#')).unwrap_or(0) => continue, // header
+            None => return Err(fail("rows of two numbers `time_s,excitation`")),
+            Some(v) if v.len() != 2 => return Err(fail("rows of two numbers `time_s,excitation`")),
+            Some(v) => {
+                if !v[0].is_finite() || t.last().is_some_and(|&last| v[0] <= last) {
+                    return Err(fail("times that are finite and strictly increasing"));
+                }
+                if !(v[1].is_finite() && (0.0..=1.0).contains(&v[1])) {
+                    return Err(fail("excitation values in [0, 1]"));
+                }
+                t.push(v[0]);
+                u.push(v[1]);
+            }
+        }
+    }
+    if t.is_empty() {
+        return Err(ConfigError::new(KEY, path.display(), "a CSV with at least one row `time_s,excitation`"));
+    }
+    Ok(Excitation::Table { t, u })
+}
+
+impl SimulationConfig {
+    /// Parses TOML text; a syntax error carries line and column, a bad key
+    /// or value its name and line.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            let detail = e.to_string();
+            ConfigError::new(
+                "config",
+                detail.trim().replace('\n', " | "),
+                "TOML with the keys listed by `massmuscle keys`",
+            )
+        })?;
+        let mut config = SimulationConfig::default();
+        for (name, value) in table {
+            config.set(&name, value).map_err(|mut e| {
+                if let Some(line) = line_of(text, &name) {
+                    e.value = format!("{} (line {line})", e.value);
+                }
+                e
+            })?;
+        }
+        Ok(config)
+    }
+
+    /// Reads a TOML file (see [`read_input_file`]). A relative
+    /// `excitation-file` is taken from the file's folder.
+    pub fn from_toml_file(path: &Path) -> Result<Self, crate::Error> {
+        let text = read_input_file(path, "config")?;
+        let mut config = Self::from_toml_str(&text).map_err(|mut e| {
+            e.value = format!("{}: {}", path.display(), e.value);
+            e
+        })?;
+        if let Some(file) = &config.excitation_file {
+            if Path::new(file).is_relative() {
+                let dir = path.parent().unwrap_or(Path::new(""));
+                config.excitation_file = Some(dir.join(file).display().to_string());
+            }
+        }
+        Ok(config)
+    }
+
+    /// The fibre: a preset, overridden by `epsdot0`/`curvature`.
+    fn fibre(&self) -> Result<Fibre, ConfigError> {
+        let mut fibre = self.fibre.unwrap_or(FibrePreset::Fast).fibre();
+        if self.epsdot0.is_some() || self.curvature.is_some() {
+            fibre = Fibre::custom(
+                self.epsdot0.unwrap_or(fibre.epsdot0),
+                self.curvature.unwrap_or(fibre.curvature),
+            )?;
+        }
+        Ok(fibre)
+    }
+
+    /// Validates everything and resolves the scaling.
+    pub fn resolve(&self) -> Result<SimulationPlan, ConfigError> {
+        let base = BaseMuscle {
+            optimal_length: self.optimal_length.unwrap_or(BASE_MUSCLE.optimal_length),
+            area: self.area.unwrap_or(BASE_MUSCLE.area),
+            density: self.density.unwrap_or(BASE_MUSCLE.density),
+            max_stress: self.max_stress.unwrap_or(BASE_MUSCLE.max_stress),
+        };
+        let scale = match (self.scale, self.mass) {
+            (Some(_), Some(m)) => {
+                return Err(ConfigError::new(
+                    "mass",
+                    m,
+                    "either `scale` or `mass`, not both",
+                ));
+            }
+            (_, Some(m)) => MuscleSpec::scale_for_mass(&base, m)?,
+            (s, None) => s.unwrap_or(1.0),
+        };
+        let mut muscle = MuscleSpec::new(
+            base,
+            scale,
+            self.masses.unwrap_or(16),
+            self.activation.unwrap_or(1.0),
+            self.fibre()?,
+            self.load.unwrap_or(0.01),
+        )?;
+        self.resolve_curves(&mut muscle)?;
+        self.resolve_profiles(&mut muscle)?;
+        let excitation_file = self.resolve_drive(&mut muscle)?;
+        let rtol = self.rtol.unwrap_or(DEFAULT_RTOL);
+        if !(rtol.is_finite() && (1e-13..=1e-2).contains(&rtol)) {
+            return Err(range_error("rtol", rtol));
+        }
+        let atol = self.atol.unwrap_or(DEFAULT_ATOL);
+        if !(atol.is_finite() && (1e-16..=1e-2).contains(&atol)) {
+            return Err(range_error("atol", atol));
+        }
+        let max_steps = self.max_steps.unwrap_or(1_000_000);
+        if max_steps == 0 {
+            return Err(range_error("max-steps", max_steps));
+        }
+        if let Some(t) = self.t_end {
+            if !(t.is_finite() && t > 0.0) {
+                return Err(range_error("t-end", t));
+            }
+        }
+        let time_limit = self
+            .time_limit
+            .unwrap_or(DEFAULT_TIME_LIMIT_UNITS / muscle.fibre.epsdot0.abs());
+        if !(time_limit.is_finite() && time_limit > 0.0) {
+            return Err(range_error("time-limit", time_limit));
+        }
+        let strain_limit = self.strain_limit.unwrap_or(DEFAULT_STRAIN_LIMIT);
+        if !(strain_limit.is_finite() && strain_limit > -1.0 && strain_limit < 0.0) {
+            return Err(range_error("strain-limit", strain_limit));
+        }
+        let protocol = self.protocol.unwrap_or(ProtocolKind::Isotonic);
+        let prestretch = match (protocol, self.prestretch) {
+            (ProtocolKind::Isotonic, None) => None,
+            (ProtocolKind::Isotonic, Some(p)) => {
+                return Err(ConfigError::new(
+                    "prestretch",
+                    format_prestretch(p),
+                    "only with protocol = \"prestretch\"",
+                ));
+            }
+            (
+                ProtocolKind::Prestretch,
+                None | Some(PrestretchSetting::Word(PrestretchWord::Auto)),
+            ) => None,
+            (ProtocolKind::Prestretch, Some(PrestretchSetting::Fixed(e))) => {
+                if !(e.is_finite() && e > 0.0 && e <= 0.5) {
+                    return Err(range_error("prestretch", e));
+                }
+                Some(e)
+            }
+        };
+        Ok(SimulationPlan {
+            muscle,
+            solver: SolverSettings {
+                rtol,
+                atol,
+                max_steps,
+            },
+            stop: StopRules {
+                t_end: self.t_end,
+                time_limit,
+                strain_limit,
+            },
+            protocol,
+            prestretch,
+            energy: self.energy.unwrap_or(true),
+            excitation_file,
+        })
+    }
+
+    /// The curve constants and damping (docs/model.md 8).
+    fn resolve_curves(&self, m: &mut MuscleSpec) -> Result<(), ConfigError> {
+        let check = |name: &str, value: Option<f64>, default: f64, ok: &dyn Fn(f64) -> bool| {
+            let v = value.unwrap_or(default);
+            if v.is_finite() && ok(v) {
+                Ok(v)
+            } else {
+                Err(range_error(name, v))
+            }
+        };
+        let fa = m.active_curve;
+        m.active_curve.skewness = check("skewness", self.skewness, fa.skewness, &|x| x > 0.0 && x <= 10.0)?;
+        m.active_curve.roundness = check("roundness", self.roundness, fa.roundness, &|x| x > 1.0 && x <= 20.0)?;
+        m.active_curve.width = check("width", self.width, fa.width, &|x| x > 0.0 && x <= 10.0)?;
+        let fp = m.passive_curve;
+        m.passive_curve.c1 = check("passive-c1", self.passive_c1, fp.c1, &|x| (-100.0..=10.0).contains(&x))?;
+        m.passive_curve.c2 = check("passive-c2", self.passive_c2, fp.c2, &|x| x > 0.0 && x <= 100.0)?;
+        m.eccentric_plateau = check("eccentric-plateau", self.eccentric_plateau, m.eccentric_plateau, &|x| x > 1.0 && x <= 10.0)?;
+        m.eccentric_gain = check("eccentric-gain", self.eccentric_gain, m.eccentric_gain, &|x| x > 0.0 && x <= 9.0)?;
+        m.eccentric_slope = check("eccentric-slope", self.eccentric_slope, m.eccentric_slope, &|x| x > 0.0 && x <= 1000.0)?;
+        if (m.eccentric_plateau - m.eccentric_gain - 1.0).abs() > 1e-12 {
+            let name = if self.eccentric_plateau.is_some() { "eccentric-plateau" } else { "eccentric-gain" };
+            return Err(ConfigError::new(
+                name,
+                format!("plateau {} with gain {}", m.eccentric_plateau, m.eccentric_gain),
+                "eccentric-plateau - eccentric-gain = 1, so that Fv is continuous (= 1) at rest",
+            ));
+        }
+        m.damping = check("damping", self.damping, 0.0, &|x| (0.0..=1000.0).contains(&x))?;
+        Ok(())
+    }
+
+    /// Heterogeneous muscles (docs/model.md 10).
+    fn resolve_profiles(&self, m: &mut MuscleSpec) -> Result<(), ConfigError> {
+        let segments = m.masses - 1;
+        let unit = |x: f64| (0.0..=1.0).contains(&x);
+        let positive = |x: f64| x > 0.0 && x <= 1e6;
+        let expand = |p: &Option<Profile>, name: &str, n: usize, ok: &dyn Fn(f64) -> bool| {
+            p.as_ref().map(|p| p.expand(name, n, ok)).transpose()
+        };
+        m.profiles = Profiles {
+            activation_weights: expand(&self.activation_weights, "activation-weights", segments, &unit)?,
+            fast_fraction: expand(&self.fast_fraction, "fast-fraction", segments, &unit)?,
+            area: expand(&self.area_profile, "area-profile", segments, &positive)?,
+            mass: expand(&self.mass_profile, "mass-profile", m.masses, &positive)?,
+        };
+        let added = self.added_mass.unwrap_or(0.0);
+        if !(added.is_finite() && (0.0..=1000.0).contains(&added)) {
+            return Err(range_error("added-mass", added));
+        }
+        m.added_mass = added;
+        if let Some(phi) = &m.profiles.fast_fraction {
+            for other in ["fibre", "epsdot0", "curvature"] {
+                if self.is_set(other) {
+                    return Err(ConfigError::new(
+                        "fast-fraction",
+                        format!("given with {other}"),
+                        "fast-fraction mixes the slow and fast presets: leave fibre, epsdot0 and curvature unset",
+                    ));
+                }
+            }
+            // The segment-mean constants normalise the results and scale
+            // the tolerances; for a pure mix they are the preset's exactly.
+            let (fast, slow) = (Fibre::fast(), Fibre::slow());
+            let mean = |f: &dyn Fn(f64) -> f64| {
+                let v: Vec<f64> = phi.iter().map(|&p| f(p)).collect();
+                if v.iter().all(|&x| x == v[0]) {
+                    v[0]
+                } else {
+                    v.iter().sum::<f64>() / v.len() as f64
+                }
+            };
+            m.fibre = Fibre {
+                name: FibreKind::Mix,
+                epsdot0: mean(&|p| p * fast.epsdot0 + (1.0 - p) * slow.epsdot0),
+                curvature: mean(&|p| p * fast.curvature + (1.0 - p) * slow.curvature),
+            };
+        }
+        Ok(())
+    }
+
+    /// Excitation and activation dynamics (docs/model.md 9); returns the
+    /// excitation file read, if any.
+    fn resolve_drive(&self, m: &mut MuscleSpec) -> Result<Option<String>, ConfigError> {
+        let kind = self.excitation.unwrap_or(ExcitationKind::Constant);
+        let only = |name: &str, set: bool, kinds: &str| -> Result<(), ConfigError> {
+            if set {
+                Err(ConfigError::new(name, format!("given with excitation = {:?}", kind_name(kind)), format!("only with excitation = {kinds}")))
+            } else {
+                Ok(())
+            }
+        };
+        let pulses = matches!(kind, ExcitationKind::Step | ExcitationKind::Bursts);
+        only("excitation-max", !pulses && self.excitation_max.is_some(), "\"step\" or \"bursts\"")?;
+        only("excitation-on", !pulses && self.excitation_on.is_some(), "\"step\" or \"bursts\"")?;
+        only("excitation-off", !pulses && self.excitation_off.is_some(), "\"step\" or \"bursts\"")?;
+        let bursts = kind == ExcitationKind::Bursts;
+        only("burst-frequency", !bursts && self.burst_frequency.is_some(), "\"bursts\"")?;
+        only("duty", !bursts && self.duty.is_some(), "\"bursts\"")?;
+        only("excitation-file", kind != ExcitationKind::Table && self.excitation_file.is_some(), "\"table\"")?;
+        let dynamic = kind != ExcitationKind::Constant;
+        let not_constant = "\"step\", \"bursts\" or \"table\"";
+        only("activation-time", !dynamic && self.activation_time.is_some(), not_constant)?;
+        only("activation-beta", !dynamic && self.activation_beta.is_some(), not_constant)?;
+        only("initial-activation", !dynamic && self.initial_activation.is_some(), not_constant)?;
+        if !dynamic {
+            return Ok(None);
+        }
+        let max = self.excitation_max.unwrap_or(m.activation);
+        if !(max.is_finite() && (0.0..=1.0).contains(&max)) {
+            return Err(range_error("excitation-max", max));
+        }
+        let on = self.excitation_on.unwrap_or(0.0);
+        if !(on.is_finite() && on >= 0.0) {
+            return Err(range_error("excitation-on", on));
+        }
+        if let Some(off) = self.excitation_off {
+            if !(off.is_finite() && off > on) {
+                return Err(range_error("excitation-off", off));
+            }
+        }
+        let mut file = None;
+        let excitation = match kind {
+            ExcitationKind::Constant => unreachable!("handled above"),
+            ExcitationKind::Step => Excitation::Step { max, on, off: self.excitation_off },
+            ExcitationKind::Bursts => {
+                let frequency = self.burst_frequency.ok_or_else(|| range_error("burst-frequency", "(missing)"))?;
+                if !(frequency.is_finite() && frequency > 0.0 && frequency <= 1e4) {
+                    return Err(range_error("burst-frequency", frequency));
+                }
+                let duty = self.duty.unwrap_or(0.5);
+                if !(duty.is_finite() && duty > 0.0 && duty < 1.0) {
+                    return Err(range_error("duty", duty));
+                }
+                Excitation::Bursts { max, on, off: self.excitation_off, frequency, duty }
+            }
+            ExcitationKind::Table => {
+                let path = self.excitation_file.as_ref().ok_or_else(|| range_error("excitation-file", "(missing)"))?;
+                file = Some(path.clone());
+                read_excitation_table(Path::new(path))?
+            }
+        };
+        let time_constant = self.activation_time.unwrap_or(ACTIVATION_TIME);
+        if !(time_constant.is_finite() && (1e-6..=10.0).contains(&time_constant)) {
+            return Err(range_error("activation-time", time_constant));
+        }
+        let beta = self.activation_beta.unwrap_or(ACTIVATION_BETA);
+        if !(beta.is_finite() && beta > 0.0 && beta <= 10.0) {
+            return Err(range_error("activation-beta", beta));
+        }
+        let initial = self.initial_activation.unwrap_or(0.0);
+        if !(initial.is_finite() && (0.0..=1.0).contains(&initial)) {
+            return Err(range_error("initial-activation", initial));
+        }
+        m.drive = Some(ActivationDynamics { excitation, time_constant, beta, initial });
+        Ok(file)
+    }
+}
+
+fn kind_name(kind: ExcitationKind) -> &'static str {
+    match kind {
+        ExcitationKind::Constant => "constant",
+        ExcitationKind::Step => "step",
+        ExcitationKind::Bursts => "bursts",
+        ExcitationKind::Table => "table",
+    }
+}
+
+fn format_prestretch(p: PrestretchSetting) -> String {
+    match p {
+        PrestretchSetting::Fixed(e) => e.to_string(),
+        PrestretchSetting::Word(_) => "\"auto\"".into(),
+    }
+}
+
+impl SimulationPlan {
+    /// The configuration that reproduces this plan, every key explicit.
+    pub fn to_config(&self) -> SimulationConfig {
+        let m = &self.muscle;
+        let preset = match m.fibre.name {
+            FibreKind::Slow => Some(FibrePreset::Slow),
+            FibreKind::Fast => Some(FibrePreset::Fast),
+            FibreKind::Custom | FibreKind::Mix => None,
+        };
+        let custom = m.fibre.name == FibreKind::Custom;
+        let list = |p: &Option<Vec<f64>>| p.clone().map(Profile::List);
+        let mut c = SimulationConfig {
+            fibre: preset,
+            epsdot0: custom.then_some(m.fibre.epsdot0),
+            curvature: custom.then_some(m.fibre.curvature),
+            activation: Some(m.activation),
+            scale: Some(m.scale),
+            mass: None,
+            optimal_length: Some(m.optimal_length / m.scale),
+            area: Some(m.area / (m.scale * m.scale)),
+            density: Some(m.density),
+            max_stress: Some(m.max_stress),
+            masses: Some(m.masses),
+            load: Some(m.load),
+            skewness: Some(m.active_curve.skewness),
+            roundness: Some(m.active_curve.roundness),
+            width: Some(m.active_curve.width),
+            passive_c1: Some(m.passive_curve.c1),
+            passive_c2: Some(m.passive_curve.c2),
+            eccentric_plateau: Some(m.eccentric_plateau),
+            eccentric_gain: Some(m.eccentric_gain),
+            eccentric_slope: Some(m.eccentric_slope),
+            damping: Some(m.damping),
+            activation_weights: list(&m.profiles.activation_weights),
+            fast_fraction: list(&m.profiles.fast_fraction),
+            area_profile: list(&m.profiles.area),
+            mass_profile: list(&m.profiles.mass),
+            added_mass: Some(m.added_mass),
+            rtol: Some(self.solver.rtol),
+            atol: Some(self.solver.atol),
+            t_end: self.stop.t_end,
+            time_limit: Some(self.stop.time_limit),
+            strain_limit: Some(self.stop.strain_limit),
+            protocol: Some(self.protocol),
+            prestretch: match self.protocol {
+                ProtocolKind::Isotonic => None,
+                ProtocolKind::Prestretch => Some(self.prestretch.map_or(
+                    PrestretchSetting::Word(PrestretchWord::Auto),
+                    PrestretchSetting::Fixed,
+                )),
+            },
+            max_steps: Some(self.solver.max_steps),
+            energy: Some(self.energy),
+            ..Default::default()
+        };
+        if let Some(d) = &m.drive {
+            c.activation_time = Some(d.time_constant);
+            c.activation_beta = Some(d.beta);
+            c.initial_activation = Some(d.initial);
+            match &d.excitation {
+                Excitation::Step { max, on, off } => {
+                    c.excitation = Some(ExcitationKind::Step);
+                    (c.excitation_max, c.excitation_on, c.excitation_off) = (Some(*max), Some(*on), *off);
+                }
+                Excitation::Bursts { max, on, off, frequency, duty } => {
+                    c.excitation = Some(ExcitationKind::Bursts);
+                    (c.excitation_max, c.excitation_on, c.excitation_off) = (Some(*max), Some(*on), *off);
+                    (c.burst_frequency, c.duty) = (Some(*frequency), Some(*duty));
+                }
+                Excitation::Table { .. } => {
+                    c.excitation = Some(ExcitationKind::Table);
+                    c.excitation_file = self.excitation_file.clone();
+                }
+            }
+        }
+        c
+    }
+}
+
+/// An absolute form of a path given relative to the working folder.
+pub fn absolute(path: &str) -> PathBuf {
+    std::path::absolute(path).unwrap_or_else(|_| PathBuf::from(path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_resolve_to_the_figure_s1_muscle_family() {
+        let plan = SimulationConfig::default().resolve().unwrap();
+        assert_eq!(plan.muscle.masses, 16);
+        assert_eq!(plan.muscle.fibre.name, "fast");
+        assert_eq!(plan.muscle.load, 0.01);
+        assert_eq!(plan.protocol, ProtocolKind::Isotonic);
+        assert!((plan.stop.time_limit - 10.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn toml_round_trip_of_a_resolved_plan() {
+        let cfg = SimulationConfig::from_toml_str(
+            "fibre = \"slow\"\nactivation = 0.2\nmass = 2.0\nprotocol = \"prestretch\"\nprestretch = 0.1\nt-end = 0.5\n",
+        )
+        .unwrap();
+        let plan = cfg.resolve().unwrap();
+        assert!((plan.muscle.mass() - 2.0).abs() < 1e-12);
+        let text = toml::to_string(&plan.to_config()).unwrap();
+        let again = SimulationConfig::from_toml_str(&text)
+            .unwrap()
+            .resolve()
+            .unwrap();
+        assert_eq!(plan, again);
+    }
+
+    #[test]
+    fn unknown_keys_and_syntax_errors_are_reported_with_position() {
+        let err = SimulationConfig::from_toml_str("activation = 0.5\nspeed = 3\n").unwrap_err();
+        assert!(
+            err.value.contains("speed") && err.value.contains("line 2"),
+            "{err}"
+        );
+        let err = SimulationConfig::from_toml_str("activation = = 0.5\n").unwrap_err();
+        assert!(err.value.contains("line 1"), "{err}");
+        let err = SimulationConfig::from_toml_str("masses = 3.5\n").unwrap_err();
+        assert!(err.value.contains("line 1"), "{err}");
+    }
+
+    #[test]
+    fn every_range_is_checked() {
+        let cases: Vec<(SimulationConfig, &str)> = vec![
+            (
+                SimulationConfig {
+                    masses: Some(1),
+                    ..Default::default()
+                },
+                "masses",
+            ),
+            (
+                SimulationConfig {
+                    activation: Some(0.0),
+                    ..Default::default()
+                },
+                "activation",
+            ),
+            (
+                SimulationConfig {
+                    activation: Some(1.01),
+                    ..Default::default()
+                },
+                "activation",
+            ),
+            (
+                SimulationConfig {
+                    scale: Some(0.0),
+                    ..Default::default()
+                },
+                "scale",
+            ),
+            (
+                SimulationConfig {
+                    mass: Some(-1.0),
+                    ..Default::default()
+                },
+                "mass",
+            ),
+            (
+                SimulationConfig {
+                    scale: Some(2.0),
+                    mass: Some(1.0),
+                    ..Default::default()
+                },
+                "mass",
+            ),
+            (
+                SimulationConfig {
+                    load: Some(-0.1),
+                    ..Default::default()
+                },
+                "load",
+            ),
+            (
+                SimulationConfig {
+                    rtol: Some(0.5),
+                    ..Default::default()
+                },
+                "rtol",
+            ),
+            (
+                SimulationConfig {
+                    rtol: Some(0.0),
+                    ..Default::default()
+                },
+                "rtol",
+            ),
+            (
+                SimulationConfig {
+                    atol: Some(f64::INFINITY),
+                    ..Default::default()
+                },
+                "atol",
+            ),
+            (
+                SimulationConfig {
+                    epsdot0: Some(3.0),
+                    ..Default::default()
+                },
+                "epsdot0",
+            ),
+            (
+                SimulationConfig {
+                    epsdot0: Some(f64::NAN),
+                    ..Default::default()
+                },
+                "epsdot0",
+            ),
+            (
+                SimulationConfig {
+                    curvature: Some(-0.1),
+                    ..Default::default()
+                },
+                "curvature",
+            ),
+            (
+                SimulationConfig {
+                    fibre: Some("medium".into()),
+                    ..Default::default()
+                },
+                "fibre",
+            ),
+            (
+                SimulationConfig {
+                    t_end: Some(0.0),
+                    ..Default::default()
+                },
+                "t-end",
+            ),
+            (
+                SimulationConfig {
+                    strain_limit: Some(-1.0),
+                    ..Default::default()
+                },
+                "strain-limit",
+            ),
+            (
+                SimulationConfig {
+                    protocol: Some(ProtocolKind::Prestretch),
+                    prestretch: Some(PrestretchSetting::Fixed(0.7)),
+                    ..Default::default()
+                },
+                "prestretch",
+            ),
+            (
+                SimulationConfig {
+                    prestretch: Some(PrestretchSetting::Fixed(0.1)),
+                    ..Default::default()
+                },
+                "prestretch",
+            ),
+        ];
+        for (cfg, field) in cases {
+            let err = cfg.resolve().unwrap_err();
+            assert_eq!(err.field, field, "{err}");
+            assert!(err.to_string().contains("allowed"), "{err}");
+        }
+    }
+
+    #[test]
+    fn flags_override_the_file() {
+        let file = SimulationConfig {
+            activation: Some(0.3),
+            masses: Some(8),
+            ..Default::default()
+        };
+        let flags = SimulationConfig {
+            activation: Some(0.9),
+            ..Default::default()
+        };
+        let merged = file.merged_with(&flags);
+        assert_eq!(merged.activation, Some(0.9));
+        assert_eq!(merged.masses, Some(8));
+    }
+}

@@ -1,0 +1,286 @@
+//! The generic event loop every protocol runs on: it drives the integrator
+//! step by step through the breakpoints of the system's input (never
+//! stepping across one), watches a list of [`Event`]s between steps,
+//! locates each crossing on the dense output (Brent's method), and *lands*
+//! on it: the step is retaken so that it ends exactly at the event, and the
+//! state there is as accurate as at any step end.
+
+use crate::solve::events::brent_root;
+use crate::solve::{OdeSystem, Piecewise, Radau5, RadauOptions, SolverError, SolverStats};
+
+/// Which sign change of `g` counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Direction {
+    /// From negative to non-negative.
+    Rising,
+    /// From positive to non-positive.
+    Falling,
+}
+
+/// The event function: `g(t, y, dydt)`, where `dydt` is the solver's
+/// derivative at step ends and `None` at points of the dense output.
+pub type EventFunction<'a> = Box<dyn Fn(f64, &[f64], Option<&[f64]>) -> f64 + 'a>;
+
+/// An event: a sign change of `g` in `direction`.
+pub struct Event<'a> {
+    /// The event function.
+    pub g: EventFunction<'a>,
+    /// Which crossing counts.
+    pub direction: Direction,
+    /// Whether the integration ends there.
+    pub terminal: bool,
+    /// A condition the state at the located root must meet (else the
+    /// crossing is ignored): e.g. a velocity minimum counts as the
+    /// shortening peak only while the muscle shortens.
+    pub accept: Option<Box<dyn Fn(f64, &[f64]) -> bool + 'a>>,
+}
+
+/// The stored solution: accepted steps and event points, in order.
+#[derive(Debug, Clone, Default)]
+pub struct Trajectory {
+    /// Number of state components per sample.
+    pub dim: usize,
+    /// Sample times, s.
+    pub t: Vec<f64>,
+    /// States, `t.len() * dim`.
+    pub y: Vec<f64>,
+    /// Derivatives at the samples, `t.len() * dim`.
+    pub dydt: Vec<f64>,
+    /// Quadratures at the samples, `t.len() * quadratures`.
+    pub quad: Vec<f64>,
+    /// Number of quadratures per sample.
+    pub quadratures: usize,
+    /// The system's input at each sample (see [`Piecewise::input`]).
+    pub input: Vec<f64>,
+}
+
+impl Trajectory {
+    fn push(&mut self, t: f64, y: &[f64], dydt: &[f64], q: &[f64], input: f64) {
+        self.t.push(t);
+        self.y.extend_from_slice(y);
+        self.dydt.extend_from_slice(dydt);
+        self.quad.extend_from_slice(q);
+        self.input.push(input);
+    }
+
+    fn pop(&mut self) {
+        if self.t.pop().is_some() {
+            self.y.truncate(self.y.len() - self.dim);
+            self.dydt.truncate(self.dydt.len() - self.dim);
+            self.quad.truncate(self.quad.len() - self.quadratures);
+            self.input.pop();
+        }
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// Whether there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+
+    /// State of sample `k`.
+    pub fn state(&self, k: usize) -> &[f64] {
+        &self.y[k * self.dim..(k + 1) * self.dim]
+    }
+
+    /// Derivative of sample `k`.
+    pub fn derivative(&self, k: usize) -> &[f64] {
+        &self.dydt[k * self.dim..(k + 1) * self.dim]
+    }
+
+    /// Quadratures of sample `k`.
+    pub fn quadratures_at(&self, k: usize) -> &[f64] {
+        &self.quad[k * self.quadratures..(k + 1) * self.quadratures]
+    }
+}
+
+/// How the loop ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LoopEnd {
+    /// A terminal event (its index) was located and landed on.
+    Event(usize),
+    /// The final time was reached.
+    Finished,
+}
+
+/// A failed integration and the state it failed from.
+#[derive(Debug, Clone)]
+pub struct LoopError {
+    /// What the solver said.
+    pub error: SolverError,
+    /// The state at the start of the failed step.
+    pub y: Vec<f64>,
+}
+
+/// What [`run_events`] leaves behind.
+pub struct LoopResult {
+    /// How it ended.
+    pub end: LoopEnd,
+    /// Final time, s.
+    pub t: f64,
+    /// Final state.
+    pub y: Vec<f64>,
+    /// Quadratures integrated to the final time.
+    pub quadratures: Vec<f64>,
+    /// Solver counters.
+    pub stats: SolverStats,
+    /// The samples, if recorded.
+    pub trajectory: Option<Trajectory>,
+}
+
+/// Integrates `sys` from `(0, y0)` to `t_final` through its breakpoints,
+/// watching `events`; `on_event(k, t, y)` is called at every located event
+/// `k` (terminal or not) after landing on it.
+pub fn run_events<S: OdeSystem + Piecewise>(
+    sys: &S,
+    y0: &[f64],
+    t_final: f64,
+    opts: RadauOptions,
+    events: &[Event<'_>],
+    record: bool,
+    mut on_event: impl FnMut(usize, f64, &[f64]),
+) -> Result<LoopResult, LoopError> {
+    let fail = |error: SolverError, y: &[f64]| LoopError {
+        error,
+        y: y.to_vec(),
+    };
+    sys.enter_piece(0.0);
+    let bound = |t: f64| sys.next_breakpoint(t).map_or(t_final, |b| b.min(t_final));
+    let mut ode = Radau5::new(sys, 0.0, y0, bound(0.0), opts).map_err(|e| fail(e, y0))?;
+    let mut traj = record.then(|| Trajectory {
+        dim: sys.dim(),
+        quadratures: sys.quadrature_dim(),
+        ..Default::default()
+    });
+    let sample = |traj: &mut Option<Trajectory>, ode: &Radau5<'_, S>| {
+        if let Some(tr) = traj.as_mut() {
+            tr.push(ode.t(), ode.y(), ode.dydt(), ode.quadratures(), sys.input(ode.t()));
+        }
+    };
+    sample(&mut traj, &ode);
+    let mut g_prev: Vec<f64> = events
+        .iter()
+        .map(|e| (e.g)(0.0, y0, Some(ode.dydt())))
+        .collect();
+    let mut buf = vec![0.0; sys.dim()];
+    loop {
+        // A failed step leaves the state at its start.
+        ode.step().map_err(|e| fail(e, ode.y()))?;
+        sample(&mut traj, &ode);
+        let (t0, t1) = (ode.t_prev(), ode.t());
+        let time_tol = 4.0 * f64::EPSILON * t1.max(1e-300);
+        let g_now: Vec<f64> = events
+            .iter()
+            .map(|e| (e.g)(t1, ode.y(), Some(ode.dydt())))
+            .collect();
+        // The earliest accepted crossing in this step.
+        let mut first: Option<(f64, usize)> = None;
+        for (k, e) in events.iter().enumerate() {
+            let (ga, gb) = (g_prev[k], g_now[k]);
+            let crossed = match e.direction {
+                Direction::Rising => ga < 0.0 && gb >= 0.0,
+                Direction::Falling => ga > 0.0 && gb <= 0.0,
+            };
+            if !crossed {
+                continue;
+            }
+            let t_root = brent_root(
+                |t| {
+                    ode.dense_output(t, &mut buf);
+                    (e.g)(t, &buf, None)
+                },
+                t0,
+                t1,
+                ga,
+                gb,
+                time_tol,
+                200,
+            );
+            if let Some(accept) = &e.accept {
+                ode.dense_output(t_root, &mut buf);
+                if !accept(t_root, &buf) {
+                    continue;
+                }
+            }
+            if first.is_none_or(|(t, _)| t_root < t) {
+                first = Some((t_root, k));
+            }
+        }
+        g_prev = g_now;
+        if let Some((t_event, k)) = first {
+            land(&mut ode, t_event, &mut traj, sys).map_err(|e| fail(e, ode.y()))?;
+            for (j, e) in events.iter().enumerate() {
+                // The landed point sits on event k's root: do not count it twice.
+                g_prev[j] = if j == k {
+                    0.0
+                } else {
+                    (e.g)(ode.t(), ode.y(), Some(ode.dydt()))
+                };
+            }
+            on_event(k, ode.t(), ode.y());
+            if events[k].terminal {
+                return Ok(finish(ode, LoopEnd::Event(k), traj));
+            }
+        }
+        if ode.finished() {
+            if ode.t() >= t_final {
+                return Ok(finish(ode, LoopEnd::Finished, traj));
+            }
+            // A breakpoint: onto the next piece, and restart there.
+            let t = ode.t();
+            sys.enter_piece(t);
+            ode.set_t_bound(bound(t));
+            ode.restart().map_err(|e| fail(e, ode.y()))?;
+            if let Some(tr) = traj.as_mut() {
+                // The sample at the breakpoint shows the value after it.
+                if let Some(u) = tr.input.last_mut() {
+                    *u = sys.input(t);
+                }
+            }
+            for (j, e) in events.iter().enumerate() {
+                g_prev[j] = (e.g)(t, ode.y(), Some(ode.dydt()));
+            }
+        }
+    }
+}
+
+fn finish<S: OdeSystem>(ode: Radau5<'_, S>, end: LoopEnd, trajectory: Option<Trajectory>) -> LoopResult {
+    LoopResult {
+        end,
+        t: ode.t(),
+        y: ode.y().to_vec(),
+        quadratures: ode.quadratures().to_vec(),
+        stats: ode.stats(),
+        trajectory,
+    }
+}
+
+/// Re-integrates the last step so that it ends exactly at `t_event`.
+fn land<S: OdeSystem + Piecewise>(
+    ode: &mut Radau5<'_, S>,
+    t_event: f64,
+    traj: &mut Option<Trajectory>,
+    sys: &S,
+) -> Result<(), SolverError> {
+    if t_event >= ode.t() {
+        return Ok(());
+    }
+    let bound = ode.t_bound();
+    ode.rewind();
+    if let Some(tr) = traj.as_mut() {
+        tr.pop();
+    }
+    ode.set_t_bound(t_event);
+    while !ode.finished() {
+        ode.step()?;
+        if let Some(tr) = traj.as_mut() {
+            tr.push(ode.t(), ode.y(), ode.dydt(), ode.quadratures(), sys.input(ode.t()));
+        }
+    }
+    ode.set_t_bound(bound);
+    Ok(())
+}
