@@ -242,14 +242,16 @@ fn config_file_errors_give_key_line_and_column() {
     let o = massmuscle(&["simulate", "--config", unknown.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
-    assert!(
-        e.contains("sped") && e.contains("line 2") && e.contains("column"),
-        "{e}"
-    );
+    assert!(e.contains("sped") && e.contains("line 2"), "{e}");
+    let typo = write("t.toml", "activaton = 0.5\n");
+    let o = massmuscle(&["simulate", "--config", typo.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("did you mean activation"), "{}", stderr(&o));
     let malformed = write("m.toml", "activation = \n");
     let o = massmuscle(&["simulate", "--config", malformed.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("line 1"), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("line 1") && e.contains("column"), "{e}");
     let range = write("r.toml", "masses = 1\n");
     let o = massmuscle(&["simulate", "--config", range.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));

@@ -7,7 +7,7 @@ use massmuscle::protocol::{simulate, Status};
 
 fn plan(fibre: &str, scale: f64, activation: f64) -> SimulationPlan {
     SimulationConfig {
-        fibre: Some(fibre.into()),
+        fibre: Some(fibre.parse().unwrap()),
         scale: Some(scale),
         activation: Some(activation),
         ..Default::default()

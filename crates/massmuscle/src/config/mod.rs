@@ -107,6 +107,17 @@ pub enum FibrePreset {
     Fast,
 }
 
+impl std::str::FromStr for FibrePreset {
+    type Err = ConfigError;
+    fn from_str(s: &str) -> Result<Self, ConfigError> {
+        match s {
+            "slow" => Ok(Self::Slow),
+            "fast" => Ok(Self::Fast),
+            other => Err(keys::range_error("fibre", format!("{other:?}"))),
+        }
+    }
+}
+
 impl FibrePreset {
     /// The preset's constants.
     pub fn fibre(&self) -> Fibre {
@@ -719,7 +730,7 @@ mod tests {
     fn defaults_resolve_to_the_figure_s1_muscle_family() {
         let plan = SimulationConfig::default().resolve().unwrap();
         assert_eq!(plan.muscle.masses, 16);
-        assert_eq!(plan.muscle.fibre.name, "fast");
+        assert_eq!(plan.muscle.fibre.name, FibreKind::Fast);
         assert_eq!(plan.muscle.load, 0.01);
         assert_eq!(plan.protocol, ProtocolKind::Isotonic);
         assert!((plan.stop.time_limit - 10.0).abs() < 1e-12);
@@ -848,13 +859,6 @@ mod tests {
                     ..Default::default()
                 },
                 "curvature",
-            ),
-            (
-                SimulationConfig {
-                    fibre: Some("medium".into()),
-                    ..Default::default()
-                },
-                "fibre",
             ),
             (
                 SimulationConfig {
