@@ -31,6 +31,37 @@ enum Command {
     /// Run a parameter sweep described by a TOML spec, in parallel,
     /// resumably.
     Sweep(study_cmd::SweepArgs),
+    /// List every simulation key (TOML key, flag and Python argument) with
+    /// its unit, default and allowed values.
+    Keys(KeysArgs),
+}
+
+/// Arguments of `massmuscle keys`.
+#[derive(Args)]
+struct KeysArgs {
+    /// Output format: a Markdown table (docs/keys.md is this) or JSON.
+    #[arg(long, value_parser = ["markdown", "json"], default_value = "markdown")]
+    format: String,
+}
+
+fn keys(args: &KeysArgs) -> Result<(), Error> {
+    let text = match args.format.as_str() {
+        "json" => {
+            let list: Vec<serde_json::Value> = KEYS
+                .iter()
+                .map(|k| {
+                    serde_json::json!({
+                        "name": k.name, "python_name": k.python_name(), "python_type": k.kind.python_type(),
+                        "unit": k.unit, "default": k.default, "range": k.range, "group": k.group, "doc": k.description(),
+                    })
+                })
+                .collect();
+            serde_json::to_string_pretty(&list).expect("JSON of plain values") + "\n"
+        }
+        _ => massmuscle::config::keys::markdown_table(),
+    };
+    print!("{text}");
+    Ok(())
 }
 
 /// Flags shared by every command that describes a simulation: `--config`
@@ -110,7 +141,7 @@ impl Args for SimulationFlags {
         for key in KEYS {
             let help = format!(
                 "{} [unit: {}; default: {}; allowed: {}]",
-                key.doc.trim_end_matches('.'),
+                key.description().trim_end_matches('.'),
                 key.unit,
                 key.default,
                 key.range
@@ -240,6 +271,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate(args),
         Command::Study(args) => study_cmd::study(args),
         Command::Sweep(args) => study_cmd::sweep(args),
+        Command::Keys(args) => keys(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

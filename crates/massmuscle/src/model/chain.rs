@@ -40,8 +40,6 @@ pub struct SegmentForce {
     pub d_strain: f64,
     /// dF / d(strain rate), N s.
     pub d_strain_rate: f64,
-    /// dF / d(activation), N.
-    pub d_activation: f64,
 }
 
 /// Index of the quadrature outputs of [`Chain`].
@@ -87,6 +85,10 @@ pub struct Chain {
     /// Integrate the work terms as quadratures (see [`work`]).
     pub energy_accounting: bool,
     segments: Vec<SegmentLaw>,
+    /// The law every segment shares, if they all do.
+    uniform_law: Option<SegmentLaw>,
+    /// The inverse mass every moving mass shares, if they all do.
+    uniform_inv_mass: Option<f64>,
     /// Mass of each point, the fixed one first, kg.
     point_masses: Vec<f64>,
     /// `1 / m` of each moving mass (index p - 1 for point p).
@@ -116,7 +118,10 @@ impl Chain {
     /// The chain of a resolved muscle.
     pub fn new(spec: &MuscleSpec) -> Self {
         let point_masses = spec.point_masses();
-        let inv_mass = point_masses[1..].iter().map(|m| 1.0 / m).collect();
+        let inv_mass: Vec<f64> = point_masses[1..].iter().map(|m| 1.0 / m).collect();
+        let segments = spec.segment_laws();
+        let uniform_law = segments[1..].iter().all(|s| *s == segments[0]).then_some(segments[0]);
+        let uniform_inv_mass = inv_mass[1..].iter().all(|&m| m == inv_mass[0]).then_some(inv_mass[0]);
         let activation = match &spec.drive {
             None => ActivationSource::Constant(spec.activation),
             Some(d) => ActivationSource::Dynamic(d.clone()),
@@ -135,7 +140,9 @@ impl Chain {
             f0: spec.max_isometric_force(),
             activation,
             end: spec.end_condition(),
-            segments: spec.segment_laws(),
+            segments,
+            uniform_law,
+            uniform_inv_mass,
             point_masses,
             inv_mass,
             active_curve: spec.active_curve,
@@ -225,9 +232,16 @@ impl Chain {
     }
 
     /// Force of segment `i` at a strain (> -1), strain rate and activation.
-    #[inline]
+    /// Always inlined: it is the inner loop of the right-hand side, and a
+    /// call per segment cost 14 % more instructions (callgrind, N = 1024).
+    #[inline(always)]
     pub fn segment_force(&self, i: usize, strain: f64, strain_rate: f64, activation: f64) -> SegmentForce {
-        let law = &self.segments[i];
+        self.force_of(&self.segments[i], strain, strain_rate, activation)
+    }
+
+    /// Force of a segment with law `law` (see [`Chain::segment_force`]).
+    #[inline(always)]
+    fn force_of(&self, law: &SegmentLaw, strain: f64, strain_rate: f64, activation: f64) -> SegmentForce {
         let (fa, dfa) = self.active_curve.eval(strain);
         let (fv, dfv) = law.force_velocity.eval(strain_rate);
         let (fp, dfp) = self.passive_curve.eval(strain);
@@ -240,7 +254,6 @@ impl Chain {
             damping: 0.0,
             d_strain: f0 * (q * dfa * fv + dfp),
             d_strain_rate: f0 * q * fa * dfv,
-            d_activation: f0 * law.weight * fa * fv,
         };
         if law.damping != 0.0 {
             sf.damping = law.damping * strain_rate;
@@ -350,6 +363,40 @@ impl Chain {
 }
 
 impl Chain {
+    /// The right-hand side with the segment laws and inverse masses given
+    /// by index (see [`OdeSystem::rhs`]).
+    #[inline(always)]
+    fn rhs_with(
+        &self,
+        t: f64,
+        y: &[f64],
+        dy: &mut [f64],
+        law: impl Fn(usize) -> SegmentLaw,
+        inv_mass: impl Fn(usize) -> f64,
+    ) -> Result<(), DomainError> {
+        let act = self.activation_level(y);
+        for p in 1..self.masses {
+            dy[2 * (p - 1)] = y[2 * (p - 1) + 1];
+            dy[2 * (p - 1) + 1] = 0.0;
+        }
+        for i in 0..self.segments() {
+            let (strain, rate) = self.segment_kinematics(y, i);
+            self.check_segment(t, i, strain)?;
+            let force = self.force_of(&law(i), strain, rate, act).force;
+            // Tension pulls point i towards +x and point i + 1 towards -x.
+            if i > 0 {
+                dy[2 * (i - 1) + 1] += force * inv_mass(i - 1);
+            }
+            dy[2 * i + 1] -= force * inv_mass(i);
+        }
+        let last = self.mechanical_dim() - 1;
+        dy[last] += self.end.force() * inv_mass(self.segments() - 1);
+        if let Some(d) = self.dynamics() {
+            dy[last + 1] = d.rate(self.excitation(t), act);
+        }
+        Ok(())
+    }
+
     /// Calls `add(row, col, d_a/d_x, d_a/d_v)` for every contribution of a
     /// segment force to the acceleration of moving mass `row` with respect
     /// to the position and velocity of moving mass `col` (0-based over the
@@ -432,27 +479,16 @@ impl OdeSystem for Chain {
     }
 
     fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError> {
-        let act = self.activation_level(y);
-        for p in 1..self.masses {
-            dy[2 * (p - 1)] = y[2 * (p - 1) + 1];
-            dy[2 * (p - 1) + 1] = 0.0;
-        }
-        for i in 0..self.segments() {
-            let (strain, rate) = self.segment_kinematics(y, i);
-            self.check_segment(t, i, strain)?;
-            let force = self.segment_force(i, strain, rate, act).force;
-            // Tension pulls point i towards +x and point i + 1 towards -x.
-            if i > 0 {
-                dy[2 * (i - 1) + 1] += force * self.inv_mass[i - 1];
+        match (&self.uniform_law, self.uniform_inv_mass) {
+            // A homogeneous chain: one law and one mass for all, held in
+            // registers through the loop (per-segment lookups cost 6 %
+            // more instructions at N = 1024, callgrind).
+            (Some(law), Some(inv_m)) => {
+                let law = *law;
+                self.rhs_with(t, y, dy, |_| law, |_| inv_m)
             }
-            dy[2 * i + 1] -= force * self.inv_mass[i];
+            _ => self.rhs_with(t, y, dy, |i| self.segments[i], |k| self.inv_mass[k]),
         }
-        let last = self.mechanical_dim() - 1;
-        dy[last] += self.end.force() * self.inv_mass[self.segments() - 1];
-        if let Some(d) = self.dynamics() {
-            dy[last + 1] = d.rate(self.excitation(t), act);
-        }
-        Ok(())
     }
 
     /// The analytic Jacobian, exact wherever Fv is differentiable. At the
@@ -487,11 +523,16 @@ impl OdeSystem for Chain {
         let Some(d) = self.dynamics() else {
             return Ok(());
         };
-        let act = self.activation_level(y);
         for i in 0..self.segments() {
             let (strain, rate) = self.segment_kinematics(y, i);
             self.check_segment(t, i, strain)?;
-            let df = self.segment_force(i, strain, rate, act).d_activation;
+            let law = &self.segments[i];
+            // dF/da = F0_n w_n Fa Fv (the damping and passive parts do not
+            // depend on the activation).
+            let df = law.f0
+                * law.weight
+                * self.active_curve.value(strain)
+                * law.force_velocity.eval(rate).0;
             if i > 0 {
                 coupling[2 * (i - 1) + 1] += df * self.inv_mass[i - 1];
             }

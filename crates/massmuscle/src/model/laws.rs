@@ -27,7 +27,7 @@ pub enum ForceVelocityLaw {
 
 impl ForceVelocityLaw {
     /// Value and derivative `(Fv, dFv/depsdot)` (see [`ForceVelocity::eval`]).
-    #[inline]
+    #[inline(always)]
     pub fn eval(&self, rate: f64) -> (f64, f64) {
         match self {
             Self::Single(fv) => fv.eval(rate),
