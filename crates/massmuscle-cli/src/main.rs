@@ -110,10 +110,14 @@ impl clap::FromArgMatches for SimulationFlags {
         };
         for key in KEYS {
             if let Some(text) = m.get_one::<String>(key.name) {
-                flags.given.insert(key.name.into(), flag_value(key.kind, text));
+                flags
+                    .given
+                    .insert(key.name.into(), flag_value(key.kind, text));
             }
             if key.kind == KeyKind::Bool && m.get_flag(&no_flag_id(key)) {
-                flags.given.insert(key.name.into(), toml::Value::Boolean(false));
+                flags
+                    .given
+                    .insert(key.name.into(), toml::Value::Boolean(false));
             }
         }
         Ok(flags)

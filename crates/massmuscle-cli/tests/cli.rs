@@ -246,7 +246,11 @@ fn config_file_errors_give_key_line_and_column() {
     let typo = write("t.toml", "activaton = 0.5\n");
     let o = massmuscle(&["simulate", "--config", typo.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("did you mean activation"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("did you mean activation"),
+        "{}",
+        stderr(&o)
+    );
     let malformed = write("m.toml", "activation = \n");
     let o = massmuscle(&["simulate", "--config", malformed.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));

@@ -247,3 +247,140 @@ fn dense_output_is_exact_for_polynomials_of_degree_three() {
         }
     }
 }
+
+/// A stiff damped oscillator forced by a driver state that decays on its
+/// own: `x' = v`, `v' = -k x - c v + s`, `s' = -mu s`. Declared with the
+/// driver as a border (`driver_dim = 1`) or as an ordinary third state
+/// with a full band, the integrator must give the same solution (and the
+/// exact one: the system is linear).
+struct Forced {
+    bordered: bool,
+    second_order: bool,
+}
+
+const K: f64 = 1e4;
+const C: f64 = 2e3;
+const MU: f64 = 50.0;
+
+impl OdeSystem for Forced {
+    fn dim(&self) -> usize {
+        3
+    }
+    fn bandwidth(&self) -> Bandwidth {
+        if self.bordered {
+            Bandwidth { lower: 1, upper: 1 }
+        } else {
+            Bandwidth { lower: 2, upper: 2 }
+        }
+    }
+    fn driver_dim(&self) -> usize {
+        usize::from(self.bordered)
+    }
+    fn rhs(&self, _t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError> {
+        dy[0] = y[1];
+        dy[1] = -K * y[0] - C * y[1] + y[2];
+        dy[2] = -MU * y[2];
+        Ok(())
+    }
+    fn jacobian(&self, _t: f64, _y: &[f64], jac: &mut BandMatrix<f64>) -> Result<(), DomainError> {
+        jac.set(0, 1, 1.0);
+        jac.set(1, 0, -K);
+        jac.set(1, 1, -C);
+        if !self.bordered {
+            jac.set(1, 2, 1.0);
+            jac.set(2, 2, -MU);
+        }
+        Ok(())
+    }
+    fn driver_jacobian(
+        &self,
+        _t: f64,
+        _y: &[f64],
+        coupling: &mut [f64],
+        block: &mut [f64],
+    ) -> Result<(), DomainError> {
+        coupling[1] = 1.0;
+        block[0] = -MU;
+        Ok(())
+    }
+    fn second_order_bandwidth(&self) -> Option<Bandwidth> {
+        (self.bordered && self.second_order).then_some(Bandwidth { lower: 0, upper: 0 })
+    }
+    fn acceleration_jacobian(
+        &self,
+        _t: f64,
+        _y: &[f64],
+        da_dx: &mut BandMatrix<f64>,
+        da_dv: &mut BandMatrix<f64>,
+    ) -> Result<(), DomainError> {
+        da_dx.set(0, 0, -K);
+        da_dv.set(0, 0, -C);
+        Ok(())
+    }
+}
+
+#[test]
+fn a_bordered_driver_state_gives_the_same_solution_as_a_full_band() {
+    let y0 = [0.0, 0.0, 1.0];
+    let t_end = 0.1;
+    let atol = vec![1e-12];
+    let (full, s_full) = integrate(
+        &Forced {
+            bordered: false,
+            second_order: false,
+        },
+        &y0,
+        t_end,
+        1e-10,
+        atol.clone(),
+    );
+    let (band, s_band) = integrate(
+        &Forced {
+            bordered: true,
+            second_order: false,
+        },
+        &y0,
+        t_end,
+        1e-10,
+        atol.clone(),
+    );
+    let (half, s_half) = integrate(
+        &Forced {
+            bordered: true,
+            second_order: true,
+        },
+        &y0,
+        t_end,
+        1e-10,
+        atol,
+    );
+    for k in 0..3 {
+        assert!(
+            (full[k] - band[k]).abs() <= 1e-13 * (1.0 + full[k].abs()),
+            "{full:?} vs {band:?}"
+        );
+        assert!(
+            (full[k] - half[k]).abs() <= 1e-13 * (1.0 + full[k].abs()),
+            "{full:?} vs {half:?}"
+        );
+    }
+    // Same Newton systems up to rounding: the same step sequence.
+    assert_eq!(s_full.steps, s_band.steps);
+    assert_eq!(s_full.steps, s_half.steps);
+    // The exact solution: s = e^(-mu t); x from the forced oscillator's
+    // modes r1, r2 (roots of r^2 + C r + K) and the particular part.
+    let disc = (C * C - 4.0 * K).sqrt();
+    let (r1, r2) = ((-C + disc) / 2.0, (-C - disc) / 2.0);
+    let p = 1.0 / (MU * MU - C * MU + K); // x_p = p e^(-mu t)
+                                          // x(0) = 0 and v(0) = 0 fix the homogeneous coefficients.
+    let a2 = (-p * (-MU) + p * r1) / (r2 - r1);
+    let a1 = -p - a2;
+    let x = |t: f64| a1 * (r1 * t).exp() + a2 * (r2 * t).exp() + p * (-MU * t).exp();
+    assert!((full[2] - (-MU * t_end).exp()).abs() < 1e-10);
+    assert!(
+        (full[0] - x(t_end)).abs() < 1e-9 * x(t_end).abs(),
+        "{} vs {}",
+        full[0],
+        x(t_end)
+    );
+}

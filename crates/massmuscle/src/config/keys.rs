@@ -42,7 +42,11 @@ impl KeyKind {
             KeyKind::Bool => "bool".into(),
             KeyKind::Choice(words) => format!(
                 "Literal[{}]",
-                words.iter().map(|w| format!("{w:?}")).collect::<Vec<_>>().join(", ")
+                words
+                    .iter()
+                    .map(|w| format!("{w:?}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ),
             KeyKind::Path => "Union[str, os.PathLike]".into(),
             KeyKind::FloatOrWord(word) => format!("Union[float, Literal[{word:?}]]"),
@@ -157,7 +161,10 @@ pub fn unknown_key(name: &str) -> ConfigError {
     let hint = if near.is_empty() {
         "a key listed by `massmuscle keys`".to_string()
     } else {
-        format!("a key listed by `massmuscle keys` (did you mean {}?)", near.join(", "))
+        format!(
+            "a key listed by `massmuscle keys` (did you mean {}?)",
+            near.join(", ")
+        )
     };
     ConfigError::new("config", format!("unknown key `{name}`"), hint)
 }
@@ -535,8 +542,11 @@ mod tests {
         let mut c = SimulationConfig::default();
         c.set("t_end", Value::Float(0.5)).unwrap();
         c.set("masses", Value::Float(8.0)).unwrap();
-        c.set("activation-weights", "x = { from = 1.0, to = 0.5 }".parse::<Table>().unwrap()["x"].clone())
-            .unwrap();
+        c.set(
+            "activation-weights",
+            "x = { from = 1.0, to = 0.5 }".parse::<Table>().unwrap()["x"].clone(),
+        )
+        .unwrap();
         assert_eq!(c.t_end, Some(0.5));
         assert_eq!(c.masses, Some(8));
         let again = SimulationConfig::from_table(c.to_table()).unwrap();
@@ -548,7 +558,10 @@ mod tests {
         let mut c = SimulationConfig::default();
         let e = c.set("masses", Value::Float(3.5)).unwrap_err();
         assert_eq!(e.field, "masses");
-        assert!(e.to_string().contains("3.5") && e.to_string().contains("2 to 1000000"), "{e}");
+        assert!(
+            e.to_string().contains("3.5") && e.to_string().contains("2 to 1000000"),
+            "{e}"
+        );
         let e = c.set("fibre", Value::String("medium".into())).unwrap_err();
         assert_eq!(e.field, "fibre");
         let e = c.set("activaton", Value::Float(0.5)).unwrap_err();

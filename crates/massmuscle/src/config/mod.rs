@@ -96,7 +96,6 @@ impl std::str::FromStr for PrestretchSetting {
     }
 }
 
-
 /// The fibre presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -167,7 +166,12 @@ pub struct Gradient {
 
 impl Profile {
     /// The `n` values of key `name`, each checked by `valid`.
-    pub fn expand(&self, name: &str, n: usize, valid: impl Fn(f64) -> bool) -> Result<Vec<f64>, ConfigError> {
+    pub fn expand(
+        &self,
+        name: &str,
+        n: usize,
+        valid: impl Fn(f64) -> bool,
+    ) -> Result<Vec<f64>, ConfigError> {
         let values = match self {
             Profile::Scalar(x) => vec![*x; n],
             Profile::List(v) => {
@@ -175,7 +179,14 @@ impl Profile {
                     return Err(ConfigError::new(
                         name,
                         format!("a list of {} values", v.len()),
-                        format!("{n} values (one per {}), a number, or {{ from = X, to = Y }}", if name == "mass-profile" { "mass" } else { "segment" }),
+                        format!(
+                            "{n} values (one per {}), a number, or {{ from = X, to = Y }}",
+                            if name == "mass-profile" {
+                                "mass"
+                            } else {
+                                "segment"
+                            }
+                        ),
                     ));
                 }
                 v.clone()
@@ -245,7 +256,6 @@ pub struct SimulationPlan {
     pub excitation_file: Option<String>,
 }
 
-
 /// Reads a user's input file: a regular file of at most
 /// [`MAX_INPUT_BYTES`], as UTF-8. `key` names the setting that gave it.
 pub fn read_input_file(path: &Path, key: &str) -> Result<String, ConfigError> {
@@ -267,13 +277,18 @@ pub fn read_input_file(path: &Path, key: &str) -> Result<String, ConfigError> {
 
 /// The 1-based line of `text` on which key `name` is set, if it is.
 fn line_of(text: &str, name: &str) -> Option<usize> {
-    text.lines().position(|l| {
-        let l = l.trim_start().trim_start_matches('[').trim_start_matches('"');
-        l.strip_prefix(name).is_some_and(|rest| {
-            let rest = rest.trim_start_matches('"').trim_start();
-            rest.starts_with('=') || rest.starts_with(']')
+    text.lines()
+        .position(|l| {
+            let l = l
+                .trim_start()
+                .trim_start_matches('[')
+                .trim_start_matches('"');
+            l.strip_prefix(name).is_some_and(|rest| {
+                let rest = rest.trim_start_matches('"').trim_start();
+                rest.starts_with('=') || rest.starts_with(']')
+            })
         })
-    }).map(|i| i + 1)
+        .map(|i| i + 1)
 }
 
 /// Reads an excitation table: `time_s,excitation` rows (a header line and
@@ -288,11 +303,25 @@ pub fn read_excitation_table(path: &Path) -> Result<Excitation, ConfigError> {
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
-        let fail = |why: &str| ConfigError::new(KEY, format!("{}: line {}: {line:?}", path.display(), k + 1), why);
+        let fail = |why: &str| {
+            ConfigError::new(
+                KEY,
+                format!("{}: line {}: {line:?}", path.display(), k + 1),
+                why,
+            )
+        };
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
         let parsed: Option<Vec<f64>> = fields.iter().map(|f| f.parse::<f64>().ok()).collect();
         match parsed {
-            None if t.is_empty() && u.is_empty() && k == text.lines().position(|l| !l.trim().is_empty() && !l.trim().starts_with('#')).unwrap_or(0) => continue, // header
+            None if t.is_empty()
+                && u.is_empty()
+                && k == text
+                    .lines()
+                    .position(|l| !l.trim().is_empty() && !l.trim().starts_with('#'))
+                    .unwrap_or(0) =>
+            {
+                continue
+            } // header
             None => return Err(fail("rows of two numbers `time_s,excitation`")),
             Some(v) if v.len() != 2 => return Err(fail("rows of two numbers `time_s,excitation`")),
             Some(v) => {
@@ -308,7 +337,11 @@ pub fn read_excitation_table(path: &Path) -> Result<Excitation, ConfigError> {
         }
     }
     if t.is_empty() {
-        return Err(ConfigError::new(KEY, path.display(), "a CSV with at least one row `time_s,excitation`"));
+        return Err(ConfigError::new(
+            KEY,
+            path.display(),
+            "a CSV with at least one row `time_s,excitation`",
+        ));
     }
     Ok(Excitation::Table { t, u })
 }
@@ -474,24 +507,56 @@ impl SimulationConfig {
             }
         };
         let fa = m.active_curve;
-        m.active_curve.skewness = check("skewness", self.skewness, fa.skewness, &|x| x > 0.0 && x <= 10.0)?;
-        m.active_curve.roundness = check("roundness", self.roundness, fa.roundness, &|x| x > 1.0 && x <= 20.0)?;
+        m.active_curve.skewness = check("skewness", self.skewness, fa.skewness, &|x| {
+            x > 0.0 && x <= 10.0
+        })?;
+        m.active_curve.roundness = check("roundness", self.roundness, fa.roundness, &|x| {
+            x > 1.0 && x <= 20.0
+        })?;
         m.active_curve.width = check("width", self.width, fa.width, &|x| x > 0.0 && x <= 10.0)?;
         let fp = m.passive_curve;
-        m.passive_curve.c1 = check("passive-c1", self.passive_c1, fp.c1, &|x| (-100.0..=10.0).contains(&x))?;
-        m.passive_curve.c2 = check("passive-c2", self.passive_c2, fp.c2, &|x| x > 0.0 && x <= 100.0)?;
-        m.eccentric_plateau = check("eccentric-plateau", self.eccentric_plateau, m.eccentric_plateau, &|x| x > 1.0 && x <= 10.0)?;
-        m.eccentric_gain = check("eccentric-gain", self.eccentric_gain, m.eccentric_gain, &|x| x > 0.0 && x <= 9.0)?;
-        m.eccentric_slope = check("eccentric-slope", self.eccentric_slope, m.eccentric_slope, &|x| x > 0.0 && x <= 1000.0)?;
+        m.passive_curve.c1 = check("passive-c1", self.passive_c1, fp.c1, &|x| {
+            (-100.0..=10.0).contains(&x)
+        })?;
+        m.passive_curve.c2 = check("passive-c2", self.passive_c2, fp.c2, &|x| {
+            x > 0.0 && x <= 100.0
+        })?;
+        m.eccentric_plateau = check(
+            "eccentric-plateau",
+            self.eccentric_plateau,
+            m.eccentric_plateau,
+            &|x| x > 1.0 && x <= 10.0,
+        )?;
+        m.eccentric_gain = check(
+            "eccentric-gain",
+            self.eccentric_gain,
+            m.eccentric_gain,
+            &|x| x > 0.0 && x <= 9.0,
+        )?;
+        m.eccentric_slope = check(
+            "eccentric-slope",
+            self.eccentric_slope,
+            m.eccentric_slope,
+            &|x| x > 0.0 && x <= 1000.0,
+        )?;
         if (m.eccentric_plateau - m.eccentric_gain - 1.0).abs() > 1e-12 {
-            let name = if self.eccentric_plateau.is_some() { "eccentric-plateau" } else { "eccentric-gain" };
+            let name = if self.eccentric_plateau.is_some() {
+                "eccentric-plateau"
+            } else {
+                "eccentric-gain"
+            };
             return Err(ConfigError::new(
                 name,
-                format!("plateau {} with gain {}", m.eccentric_plateau, m.eccentric_gain),
+                format!(
+                    "plateau {} with gain {}",
+                    m.eccentric_plateau, m.eccentric_gain
+                ),
                 "eccentric-plateau - eccentric-gain = 1, so that Fv is continuous (= 1) at rest",
             ));
         }
-        m.damping = check("damping", self.damping, 0.0, &|x| (0.0..=1000.0).contains(&x))?;
+        m.damping = check("damping", self.damping, 0.0, &|x| {
+            (0.0..=1000.0).contains(&x)
+        })?;
         Ok(())
     }
 
@@ -504,7 +569,12 @@ impl SimulationConfig {
             p.as_ref().map(|p| p.expand(name, n, ok)).transpose()
         };
         m.profiles = Profiles {
-            activation_weights: expand(&self.activation_weights, "activation-weights", segments, &unit)?,
+            activation_weights: expand(
+                &self.activation_weights,
+                "activation-weights",
+                segments,
+                &unit,
+            )?,
             fast_fraction: expand(&self.fast_fraction, "fast-fraction", segments, &unit)?,
             area: expand(&self.area_profile, "area-profile", segments, &positive)?,
             mass: expand(&self.mass_profile, "mass-profile", m.masses, &positive)?,
@@ -550,24 +620,60 @@ impl SimulationConfig {
         let kind = self.excitation.unwrap_or(ExcitationKind::Constant);
         let only = |name: &str, set: bool, kinds: &str| -> Result<(), ConfigError> {
             if set {
-                Err(ConfigError::new(name, format!("given with excitation = {:?}", kind_name(kind)), format!("only with excitation = {kinds}")))
+                Err(ConfigError::new(
+                    name,
+                    format!("given with excitation = {:?}", kind_name(kind)),
+                    format!("only with excitation = {kinds}"),
+                ))
             } else {
                 Ok(())
             }
         };
         let pulses = matches!(kind, ExcitationKind::Step | ExcitationKind::Bursts);
-        only("excitation-max", !pulses && self.excitation_max.is_some(), "\"step\" or \"bursts\"")?;
-        only("excitation-on", !pulses && self.excitation_on.is_some(), "\"step\" or \"bursts\"")?;
-        only("excitation-off", !pulses && self.excitation_off.is_some(), "\"step\" or \"bursts\"")?;
+        only(
+            "excitation-max",
+            !pulses && self.excitation_max.is_some(),
+            "\"step\" or \"bursts\"",
+        )?;
+        only(
+            "excitation-on",
+            !pulses && self.excitation_on.is_some(),
+            "\"step\" or \"bursts\"",
+        )?;
+        only(
+            "excitation-off",
+            !pulses && self.excitation_off.is_some(),
+            "\"step\" or \"bursts\"",
+        )?;
         let bursts = kind == ExcitationKind::Bursts;
-        only("burst-frequency", !bursts && self.burst_frequency.is_some(), "\"bursts\"")?;
+        only(
+            "burst-frequency",
+            !bursts && self.burst_frequency.is_some(),
+            "\"bursts\"",
+        )?;
         only("duty", !bursts && self.duty.is_some(), "\"bursts\"")?;
-        only("excitation-file", kind != ExcitationKind::Table && self.excitation_file.is_some(), "\"table\"")?;
+        only(
+            "excitation-file",
+            kind != ExcitationKind::Table && self.excitation_file.is_some(),
+            "\"table\"",
+        )?;
         let dynamic = kind != ExcitationKind::Constant;
         let not_constant = "\"step\", \"bursts\" or \"table\"";
-        only("activation-time", !dynamic && self.activation_time.is_some(), not_constant)?;
-        only("activation-beta", !dynamic && self.activation_beta.is_some(), not_constant)?;
-        only("initial-activation", !dynamic && self.initial_activation.is_some(), not_constant)?;
+        only(
+            "activation-time",
+            !dynamic && self.activation_time.is_some(),
+            not_constant,
+        )?;
+        only(
+            "activation-beta",
+            !dynamic && self.activation_beta.is_some(),
+            not_constant,
+        )?;
+        only(
+            "initial-activation",
+            !dynamic && self.initial_activation.is_some(),
+            not_constant,
+        )?;
         if !dynamic {
             return Ok(None);
         }
@@ -587,9 +693,15 @@ impl SimulationConfig {
         let mut file = None;
         let excitation = match kind {
             ExcitationKind::Constant => unreachable!("handled above"),
-            ExcitationKind::Step => Excitation::Step { max, on, off: self.excitation_off },
+            ExcitationKind::Step => Excitation::Step {
+                max,
+                on,
+                off: self.excitation_off,
+            },
             ExcitationKind::Bursts => {
-                let frequency = self.burst_frequency.ok_or_else(|| range_error("burst-frequency", "(missing)"))?;
+                let frequency = self
+                    .burst_frequency
+                    .ok_or_else(|| range_error("burst-frequency", "(missing)"))?;
                 if !(frequency.is_finite() && frequency > 0.0 && frequency <= 1e4) {
                     return Err(range_error("burst-frequency", frequency));
                 }
@@ -597,10 +709,19 @@ impl SimulationConfig {
                 if !(duty.is_finite() && duty > 0.0 && duty < 1.0) {
                     return Err(range_error("duty", duty));
                 }
-                Excitation::Bursts { max, on, off: self.excitation_off, frequency, duty }
+                Excitation::Bursts {
+                    max,
+                    on,
+                    off: self.excitation_off,
+                    frequency,
+                    duty,
+                }
             }
             ExcitationKind::Table => {
-                let path = self.excitation_file.as_ref().ok_or_else(|| range_error("excitation-file", "(missing)"))?;
+                let path = self
+                    .excitation_file
+                    .as_ref()
+                    .ok_or_else(|| range_error("excitation-file", "(missing)"))?;
                 file = Some(path.clone());
                 read_excitation_table(Path::new(path))?
             }
@@ -617,7 +738,12 @@ impl SimulationConfig {
         if !(initial.is_finite() && (0.0..=1.0).contains(&initial)) {
             return Err(range_error("initial-activation", initial));
         }
-        m.drive = Some(ActivationDynamics { excitation, time_constant, beta, initial });
+        m.drive = Some(ActivationDynamics {
+            excitation,
+            time_constant,
+            beta,
+            initial,
+        });
         Ok(file)
     }
 }
@@ -700,11 +826,19 @@ impl SimulationPlan {
             match &d.excitation {
                 Excitation::Step { max, on, off } => {
                     c.excitation = Some(ExcitationKind::Step);
-                    (c.excitation_max, c.excitation_on, c.excitation_off) = (Some(*max), Some(*on), *off);
+                    (c.excitation_max, c.excitation_on, c.excitation_off) =
+                        (Some(*max), Some(*on), *off);
                 }
-                Excitation::Bursts { max, on, off, frequency, duty } => {
+                Excitation::Bursts {
+                    max,
+                    on,
+                    off,
+                    frequency,
+                    duty,
+                } => {
                     c.excitation = Some(ExcitationKind::Bursts);
-                    (c.excitation_max, c.excitation_on, c.excitation_off) = (Some(*max), Some(*on), *off);
+                    (c.excitation_max, c.excitation_on, c.excitation_off) =
+                        (Some(*max), Some(*on), *off);
                     (c.burst_frequency, c.duty) = (Some(*frequency), Some(*duty));
                 }
                 Excitation::Table { .. } => {

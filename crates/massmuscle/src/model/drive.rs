@@ -75,7 +75,9 @@ impl Excitation {
     /// The first breakpoint strictly after `t`, if any.
     pub fn next_breakpoint(&self, t: f64) -> Option<f64> {
         match self {
-            Excitation::Step { on, off, .. } => [Some(*on), *off].into_iter().flatten().find(|&b| b > t),
+            Excitation::Step { on, off, .. } => {
+                [Some(*on), *off].into_iter().flatten().find(|&b| b > t)
+            }
             Excitation::Bursts {
                 on,
                 off,
@@ -125,7 +127,10 @@ impl Excitation {
                 frequency,
                 duty,
             } => {
-                if t >= *on && off.is_none_or(|off| t < off) && ((t - on) * frequency).rem_euclid(1.0) < *duty {
+                if t >= *on
+                    && off.is_none_or(|off| t < off)
+                    && ((t - on) * frequency).rem_euclid(1.0) < *duty
+                {
                     *max
                 } else {
                     0.0
@@ -259,12 +264,18 @@ mod tests {
             edges.push(b);
             t = b;
         }
-        let expected = [0.08125, 0.35625, 0.58125, 0.85625, 1.08125, 1.35625, 1.58125];
+        let expected = [
+            0.08125, 0.35625, 0.58125, 0.85625, 1.08125, 1.35625, 1.58125,
+        ];
         assert_eq!(edges.len(), expected.len(), "{edges:?}");
         for (a, b) in edges.iter().zip(expected) {
             assert!((a - b).abs() < 1e-15, "{a} vs {b}");
         }
-        let levels: Vec<f64> = [0.0].iter().chain(&edges).map(|&s| e.piece(s).value).collect();
+        let levels: Vec<f64> = [0.0]
+            .iter()
+            .chain(&edges)
+            .map(|&s| e.piece(s).value)
+            .collect();
         assert_eq!(levels, [0.0, 0.8, 0.0, 0.8, 0.0, 0.8, 0.0, 0.8]);
         let with_off = Excitation::Bursts {
             max: 1.0,
@@ -298,7 +309,10 @@ mod tests {
         assert_eq!(tab.piece(0.0).at(0.05), 0.0);
         let p = tab.piece(0.1);
         assert!((p.at(0.15) - 0.5).abs() < 1e-15);
-        assert!((p.at(0.2) - 1.0).abs() < 1e-15, "closing breakpoint from the left");
+        assert!(
+            (p.at(0.2) - 1.0).abs() < 1e-15,
+            "closing breakpoint from the left"
+        );
         let p = tab.piece(0.2);
         assert!((p.at(0.3) - 0.75).abs() < 1e-15);
         assert_eq!(tab.piece(0.4).at(9.0), 0.5);
@@ -327,7 +341,10 @@ mod tests {
         for t in [0.001, 0.01, 0.05] {
             let da = (d.closed_form(u, 0.1, t + h) - d.closed_form(u, 0.1, t - h)) / (2.0 * h);
             let rate = d.rate(u, d.closed_form(u, 0.1, t));
-            assert!((da - rate).abs() < 1e-6 * rate.abs().max(1.0), "{da} vs {rate}");
+            assert!(
+                (da - rate).abs() < 1e-6 * rate.abs().max(1.0),
+                "{da} vs {rate}"
+            );
         }
         let slope = (d.rate(u, 0.3 + 1e-7) - d.rate(u, 0.3 - 1e-7)) / 2e-7;
         assert!((slope - d.rate_slope(u)).abs() < 1e-6 * slope.abs());

@@ -411,7 +411,8 @@ impl MuscleSpec {
             .iter()
             .map(|s| {
                 let balance = |r: f64| {
-                    s.f0 * (s.weight * q * fa * s.force_velocity.eval(r).0 + fp) + s.damping * r - fe
+                    s.f0 * (s.weight * q * fa * s.force_velocity.eval(r).0 + fp) + s.damping * r
+                        - fe
                 };
                 if s.damping == 0.0 {
                     let active = s.weight * q * fa;
@@ -427,7 +428,9 @@ impl MuscleSpec {
                     if balance(lo) < 0.0 {
                         let tol = 1e-15 * lo.abs();
                         let (g_lo, g_hi) = (balance(lo), balance(0.0));
-                        return Some(crate::solve::events::brent_root(balance, lo, 0.0, g_lo, g_hi, tol, 200));
+                        return Some(crate::solve::events::brent_root(
+                            balance, lo, 0.0, g_lo, g_hi, tol, 200,
+                        ));
                     }
                     lo *= 2.0;
                 }

@@ -3,11 +3,11 @@
 //! event loop ([`super::events`]), which locates each on the dense output
 //! and lands on it.
 
+use super::events::{run_events, Direction, Event, LoopEnd, Trajectory};
 use crate::config::{SolverSettings, StopRules};
 use crate::error::SimulationError;
 use crate::model::chain::{work, NEWTON_ITERATIONS_AT_KINK};
 use crate::model::Chain;
-use super::events::{run_events, Direction, Event, LoopEnd, Trajectory};
 use crate::solve::{OdeSystem, RadauOptions, SolverStats};
 use serde::Serialize;
 

@@ -158,7 +158,13 @@ pub fn run_events<S: OdeSystem + Piecewise>(
     });
     let sample = |traj: &mut Option<Trajectory>, ode: &Radau5<'_, S>| {
         if let Some(tr) = traj.as_mut() {
-            tr.push(ode.t(), ode.y(), ode.dydt(), ode.quadratures(), sys.input(ode.t()));
+            tr.push(
+                ode.t(),
+                ode.y(),
+                ode.dydt(),
+                ode.quadratures(),
+                sys.input(ode.t()),
+            );
         }
     };
     sample(&mut traj, &ode);
@@ -248,7 +254,11 @@ pub fn run_events<S: OdeSystem + Piecewise>(
     }
 }
 
-fn finish<S: OdeSystem>(ode: Radau5<'_, S>, end: LoopEnd, trajectory: Option<Trajectory>) -> LoopResult {
+fn finish<S: OdeSystem>(
+    ode: Radau5<'_, S>,
+    end: LoopEnd,
+    trajectory: Option<Trajectory>,
+) -> LoopResult {
     LoopResult {
         end,
         t: ode.t(),
@@ -278,7 +288,13 @@ fn land<S: OdeSystem + Piecewise>(
     while !ode.finished() {
         ode.step()?;
         if let Some(tr) = traj.as_mut() {
-            tr.push(ode.t(), ode.y(), ode.dydt(), ode.quadratures(), sys.input(ode.t()));
+            tr.push(
+                ode.t(),
+                ode.y(),
+                ode.dydt(),
+                ode.quadratures(),
+                sys.input(ode.t()),
+            );
         }
     }
     ode.set_t_bound(bound);

@@ -71,7 +71,11 @@ impl Border {
         let (m, w, d) = (self.m, self.m - 1, &self.block);
         // Entry (i, j) of `shift I - D`.
         let shifted = |shift: Complex64, i: usize, j: usize| {
-            let diagonal = if i == j { shift } else { Complex64::new(0.0, 0.0) };
+            let diagonal = if i == j {
+                shift
+            } else {
+                Complex64::new(0.0, 0.0)
+            };
             diagonal - d[j * m + i]
         };
         let real = Complex64::new(shift_real, 0.0);
