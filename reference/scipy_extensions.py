@@ -1,4 +1,4 @@
-"""An independent numpy/scipy implementation of MODEL.md sections 8-10.
+"""An independent numpy/scipy implementation of docs/model.md sections 8-10.
 
 Every constant settable (8), parallel damping (8), excitation with Zajac
 activation dynamics and breakpoints (9), heterogeneous muscles (10). Written

@@ -1,4 +1,4 @@
-"""An independent implementation of MODEL.md in numpy/scipy.
+"""An independent implementation of docs/model.md in numpy/scipy.
 
 Written from the spec alone (it shares no code with the Rust library): the
 state is [x_2..x_N, v_2..v_N] (positions first, not interleaved), the

@@ -1,4 +1,4 @@
-"""The Rust CLI against the independent scipy implementation of MODEL.md.
+"""The Rust CLI against the independent scipy implementation of docs/model.md.
 
 Run by .ci/run in its own virtual environment. The binary is
 $MASSMUSCLE_BIN, or target/release/massmuscle.

@@ -1,4 +1,4 @@
-"""MODEL.md sections 8-10: the Rust CLI against scipy_extensions.py.
+"""docs/model.md sections 8-10: the Rust CLI against scipy_extensions.py.
 
 The first tests check the reference on its own (against scipy_model.py, a
 closed form and symmetries of the spec); they need no binary. The rest write

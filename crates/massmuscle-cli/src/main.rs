@@ -87,7 +87,7 @@ fn flag_value(kind: KeyKind, text: &str) -> toml::Value {
     };
     match kind {
         KeyKind::Path | KeyKind::Choice(_) => toml::Value::String(text.to_string()),
-        KeyKind::Profile if text.contains(',') && !text.trim_start().starts_with('[') => {
+        KeyKind::Profile if text.contains(',') && !text.trim_start().starts_with(['[', '{']) => {
             as_toml_list(text).unwrap_or_else(|| toml::Value::String(text.to_string()))
         }
         _ => as_toml().unwrap_or_else(|| toml::Value::String(text.to_string())),

@@ -288,3 +288,115 @@ fn a_collapsing_segment_fails_with_time_and_segment_and_no_nan_file() {
     );
     assert!(!Path::new(&out).join("timeseries.csv").exists());
 }
+
+#[test]
+fn new_keys_work_as_flags_and_bad_ones_exit_2_naming_them() {
+    // A list, a gradient and a scalar profile given as flags.
+    let list = json(&["--masses", "4", "--activation-weights", "1,0.8,0.6"]);
+    let toml_list = json(&["--masses", "4", "--activation-weights", "[1, 0.8, 0.6]"]);
+    assert_eq!(list["max_strain_rate"], toml_list["max_strain_rate"]);
+    let gradient = json(&[
+        "--masses",
+        "4",
+        "--activation-weights",
+        "{ from = 1, to = 0.6 }",
+    ]);
+    assert_eq!(list["max_strain_rate"], gradient["max_strain_rate"]);
+    assert!(list["massless_ratio"].as_f64().unwrap() > 0.0);
+    let step = json(&[
+        "--excitation",
+        "step",
+        "--excitation-max",
+        "0.5",
+        "--scale",
+        "2",
+    ]);
+    assert_eq!(step["status"], "ok");
+    assert_eq!(step["muscle"]["activation_dynamics"]["time_constant"], 0.02);
+    assert_bad_input(
+        &["--masses", "4", "--activation-weights", "1,1"],
+        "activation-weights",
+        "2 values",
+    );
+    assert_bad_input(
+        &["--activation-weights", "1.5"],
+        "activation-weights",
+        "1.5",
+    );
+    assert_bad_input(&["--damping", "-1"], "damping", "-1");
+    assert_bad_input(&["--excitation", "table"], "excitation-file", "missing");
+    assert_bad_input(
+        &[
+            "--excitation",
+            "table",
+            "--excitation-file",
+            "/nonexistent.csv",
+        ],
+        "excitation-file",
+        "/nonexistent.csv",
+    );
+    assert_bad_input(&["--excitation", "pulse"], "excitation", "pulse");
+    assert_bad_input(&["--excitation-on", "0.1"], "excitation-on", "constant");
+    assert_bad_input(&["--skewness", "x"], "skewness", "x");
+    let o = massmuscle(&["simulate", "--energy", "maybe"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("energy"), "{}", stderr(&o));
+}
+
+#[test]
+fn activation_dynamics_add_excitation_and_activation_columns() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = massmuscle(&[
+        "simulate",
+        "--excitation",
+        "step",
+        "--excitation-on",
+        "0.002",
+        "--damping",
+        "0.1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+    for col in ["work_damping_j", "excitation", "activation"] {
+        assert!(header.contains(&col), "{header:?}");
+    }
+    let again = json(&["--config", out.join("config.toml").to_str().unwrap()]);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(again["max_strain_rate"], summary["max_strain_rate"]);
+    // The study's files keep their layout: no new columns without the extensions.
+    let plain = dir.path().join("plain");
+    assert!(massmuscle(&["simulate", "--out", plain.to_str().unwrap()])
+        .status
+        .success());
+    let csv = std::fs::read_to_string(plain.join("timeseries.csv")).unwrap();
+    assert!(!csv.lines().nth(1).unwrap().contains("activation"));
+}
+
+#[test]
+fn keys_reference_in_docs_is_what_massmuscle_keys_prints() {
+    let o = massmuscle(&["keys"]);
+    assert!(o.status.success());
+    let docs = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/keys.md"))
+        .unwrap();
+    assert_eq!(
+        stdout(&o),
+        docs,
+        "docs/keys.md drifted: regenerate it with `massmuscle keys > docs/keys.md`"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&stdout(&massmuscle(&["keys", "--format", "json"]))).unwrap();
+    let help = stdout(&massmuscle(&["simulate", "--help"]));
+    for k in json.as_array().unwrap() {
+        let name = k["name"].as_str().unwrap();
+        assert!(
+            help.contains(&format!("--{name}")),
+            "--{name} missing from --help"
+        );
+        assert!(docs.contains(&format!("`{name}`")));
+    }
+}

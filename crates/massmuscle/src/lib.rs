@@ -4,7 +4,7 @@
 //! equal point masses joined by `N - 1` contractile segments (active
 //! force-length x force-velocity, plus a parallel elastic element), after
 //! the supplementary material of a study of how a muscle's own mass slows
-//! submaximal contractions. The model is specified in `MODEL.md`.
+//! submaximal contractions. The model is specified in `docs/model.md`.
 //!
 //! Units are SI throughout. **Sign convention:** shortening is a negative
 //! strain rate; the maximum strain rate of a contraction is its most

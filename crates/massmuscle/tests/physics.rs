@@ -1,4 +1,4 @@
-//! Checks that follow from the model (MODEL.md section 7): the massless
+//! Checks that follow from the model (docs/model.md section 7): the massless
 //! limit, energy balance, convergence in tolerance and in N, the study's
 //! trends, dimensional analysis, and simulation II's root.
 
@@ -24,7 +24,7 @@ fn ratio(p: &SimulationPlan) -> f64 {
 
 /// With the load equal to the passive force at optimal length, a massless
 /// muscle needs no active force, so Fv = 0 and its strain rate is epsdot0:
-/// the ratio must tend to 1 as the mass goes to 0. (MODEL.md's default load
+/// the ratio must tend to 1 as the mass goes to 0. (docs/model.md's default load
 /// 0.01 F0 is only approximately Fp(0) = exp(-4.606) = 0.0099917 F0; with
 /// it the limit is the massless force balance, 1 - 2.7e-4 for slow fibres
 /// at q = 0.2, which the next test checks.)

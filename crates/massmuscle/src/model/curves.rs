@@ -1,5 +1,5 @@
 //! The three normalised characteristic curves of a contractile segment
-//! (MODEL.md section 3), each with its analytic first derivative.
+//! (docs/model.md section 3), each with its analytic first derivative.
 //!
 //! All curves are dimensionless: strains `eps` are `(l - l0) / l0`, strain
 //! rates `epsdot` are in s^-1 and negative when shortening.
@@ -54,7 +54,7 @@ impl ActiveForceLength {
     }
 }
 
-/// Force-strain-rate curve (MODEL.md section 3, after Hodson-Tole and
+/// Force-strain-rate curve (docs/model.md section 3, after Hodson-Tole and
 /// Wakeling 2010): a Hill hyperbola when shortening, a saturating
 /// eccentric branch when lengthening.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]

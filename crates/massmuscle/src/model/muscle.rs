@@ -125,7 +125,7 @@ pub struct BaseMuscle {
     pub max_stress: f64,
 }
 
-/// The rat plantaris (MODEL.md section 2): 34 mm, 29 mm^2, 1060 kg m^-3,
+/// The rat plantaris (docs/model.md section 2): 34 mm, 29 mm^2, 1060 kg m^-3,
 /// 200 kPa; so 1.04516 g and 5.8 N.
 pub const BASE_MUSCLE: BaseMuscle = BaseMuscle {
     optimal_length: 0.034,
@@ -378,7 +378,7 @@ impl MuscleSpec {
     }
 
     /// The dimensionless group `Pi = |epsdot0| L0 sqrt(rho / sigma0)`
-    /// (MODEL.md section 7): muscles with equal `Pi` (and equal q, k, load
+    /// (docs/model.md section 7): muscles with equal `Pi` (and equal q, k, load
     /// and curves) have identical normalised behaviour.
     pub fn inertia_number(&self) -> f64 {
         self.fibre.epsdot0.abs() * self.optimal_length * (self.density / self.max_stress).sqrt()

@@ -8,6 +8,7 @@ pub fn summary_json(outcome: &Outcome, wall_seconds: f64) -> Value {
     let plan = &outcome.plan;
     let m = &plan.muscle;
     let s = &outcome.stats;
+    let massless = m.massless_strain_rate(outcome.prestretch.unwrap_or(0.0));
     json!({
         "program": "massmuscle",
         "version": crate::VERSION,
@@ -20,7 +21,8 @@ pub fn summary_json(outcome: &Outcome, wall_seconds: f64) -> Value {
         "length_at_peak": outcome.length_at_peak,
         "prestretch": outcome.prestretch,
         "prestretch_residual": outcome.prestretch_residual,
-        "massless_strain_rate": plan.muscle.massless_strain_rate(outcome.prestretch.unwrap_or(0.0)),
+        "massless_strain_rate": massless,
+        "massless_ratio": massless.map(|r| outcome.max_strain_rate / r),
         "stop_reason": outcome.stop_reason,
         "t_final": outcome.t_final,
         "units": {
@@ -42,11 +44,20 @@ pub fn summary_json(outcome: &Outcome, wall_seconds: f64) -> Value {
             "curvature": m.fibre.curvature,
             "load": m.load,
             "inertia_number": m.inertia_number(),
+            "active_curve": m.active_curve,
+            "passive_curve": m.passive_curve,
+            "eccentric": { "plateau": m.eccentric_plateau, "gain": m.eccentric_gain, "slope": m.eccentric_slope },
+            "damping": m.damping,
+            "profiles": m.profiles,
+            "added_mass": m.added_mass,
+            "point_masses_kg": m.point_masses(),
+            "activation_dynamics": m.drive,
         },
         "energy": outcome.energy.map(|e| json!({
             "kinetic": e.kinetic,
             "work_active": e.work_active,
             "work_passive": e.work_passive,
+            "work_damping": e.work_damping,
             "work_load": e.work_load,
             "passive_energy_released": e.passive_energy_released,
             "residual": e.residual,

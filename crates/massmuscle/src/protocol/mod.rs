@@ -1,4 +1,4 @@
-//! The study's protocols (MODEL.md section 6): simulation I (isotonic, from
+//! The study's protocols (docs/model.md section 6): simulation I (isotonic, from
 //! optimal length) and simulation II (from a uniform prestretch), with
 //! their metrics.
 

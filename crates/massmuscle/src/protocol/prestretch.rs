@@ -1,6 +1,6 @@
 //! Simulation II with an automatic prestretch: the smallest initial strain
 //! in `(0, 0.5]` whose velocity peak falls where the muscle passes its
-//! optimal length (MODEL.md 6, a **[decision]**). The residual
+//! optimal length (docs/model.md 6, a **[decision]**). The residual
 //! `r(eps) = L(t_peak)/L0 - 1` need not be monotone, so the search scans a
 //! grid upwards from `eps = 0` (simulation I itself) and refines the first
 //! sign change with Brent's method, never bisecting blindly.
