@@ -227,11 +227,18 @@ fn simulate(args: &SimulateArgs) -> Result<(), Error> {
     } else {
         let m = &plan.muscle;
         println!(
-            "{} muscle, {:.4} kg (scale {:.4}), activation {}, N = {}, load {} F0, {}",
+            "{} muscle, {:.4} kg (scale {:.4}), {}, N = {}, load {} F0, {}",
             m.fibre.name.as_str(),
             m.mass(),
             m.scale,
-            m.activation,
+            match &m.drive {
+                None => format!("activation {}", m.activation),
+                Some(d) => format!(
+                    "excitation up to {} with activation dynamics (T_act {} s)",
+                    d.excitation.max_level(),
+                    d.time_constant
+                ),
+            },
             m.masses,
             m.load,
             plan.protocol
