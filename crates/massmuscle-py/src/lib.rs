@@ -1,12 +1,14 @@
 //! Python bindings (`massmuscle._core`). Parsing and conversion only: the
-//! physics is the `massmuscle` library's. The GIL is released while
-//! simulating, and a panic is turned into `SimulationError` here rather
-//! than crossing into Python.
+//! physics and the list of keys are the `massmuscle` library's. The GIL is
+//! released while simulating, and a panic is turned into `SimulationError`
+//! here rather than crossing into Python.
 
-use massmuscle::config::{PrestretchSetting, ProtocolKind, SimulationConfig};
+use massmuscle::config::keys::unknown_key;
+use massmuscle::config::{key, KeyKind, KeySpec, SimulationConfig, KEYS};
+use massmuscle::model::chain::work;
 use massmuscle::model::{ActiveForceLength, ForceVelocity, PassiveForceLength};
 use massmuscle::study::{run_study, run_sweep, PointResult, SweepOptions, SweepSpec};
-use massmuscle::{Chain, Error};
+use massmuscle::{Chain, ConfigError, Error};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1};
 use pyo3::create_exception;
@@ -22,9 +24,56 @@ create_exception!(
     "A simulation that could not be completed (attributes: t in s, segment or None)."
 );
 
-fn to_py_err(py: Python<'_>, e: Error) -> PyErr {
+/// How the key names in an error message are spelt.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Names {
+    /// As in TOML and sweep specs (`t-end`).
+    Toml,
+    /// As Python keyword arguments (`t_end`).
+    Python,
+}
+
+/// `text` with every key name that has a dash (`t-end`) written as its
+/// Python argument (`t_end`); only whole words are replaced.
+fn python_names(text: &str) -> String {
+    let mut names: Vec<&str> = KEYS
+        .iter()
+        .map(|k| k.name)
+        .filter(|n| n.contains('-'))
+        .collect();
+    names.sort_by_key(|n| std::cmp::Reverse(n.len()));
+    let bytes = text.as_bytes();
+    let word = |b: u8| b.is_ascii_alphanumeric() || b == b'_' || b == b'-';
+    let mut out = String::with_capacity(text.len());
+    let mut i = 0;
+    'scan: while i < text.len() {
+        if i == 0 || !word(bytes[i - 1]) {
+            for name in &names {
+                let end = i + name.len();
+                if text[i..].starts_with(name) && (end == text.len() || !word(bytes[end])) {
+                    out.push_str(&name.replace('-', "_"));
+                    i = end;
+                    continue 'scan;
+                }
+            }
+        }
+        let c = text[i..].chars().next().expect("a char at a boundary");
+        out.push(c);
+        i += c.len_utf8();
+    }
+    out
+}
+
+fn config_error(e: &ConfigError, names: Names) -> PyErr {
+    match names {
+        Names::Toml => PyValueError::new_err(e.to_string()),
+        Names::Python => PyValueError::new_err(python_names(&e.to_string())),
+    }
+}
+
+fn to_py_err(py: Python<'_>, e: Error, names: Names) -> PyErr {
     match e {
-        Error::Config(c) => PyValueError::new_err(c.to_string()),
+        Error::Config(c) => config_error(&c, names),
         Error::Simulation(s) => {
             let err = SimulationError::new_err(s.to_string());
             let value = err.value(py);
@@ -37,106 +86,120 @@ fn to_py_err(py: Python<'_>, e: Error) -> PyErr {
 }
 
 /// Runs `f` without the GIL, turning a panic into an error.
-fn detached<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T, Error> + Send) -> PyResult<T> {
+fn detached<T: Send>(
+    py: Python<'_>,
+    names: Names,
+    f: impl FnOnce() -> Result<T, Error> + Send,
+) -> PyResult<T> {
     let result = py.detach(|| std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
     match result {
-        Ok(r) => r.map_err(|e| to_py_err(py, e)),
+        Ok(r) => r.map_err(|e| to_py_err(py, e, names)),
         Err(_) => Err(SimulationError::new_err(
             "internal error (a panic in the simulator); please report it",
         )),
     }
 }
 
-fn non_negative(field: &str, v: Option<i64>) -> Result<Option<usize>, Error> {
-    match v {
-        Some(x) if x < 0 => {
-            Err(
-                massmuscle::ConfigError::new(field, x, "an integer >= 2 (the fixed mass counts)")
-                    .into(),
-            )
-        }
-        Some(x) => Ok(Some(x as usize)),
-        None => Ok(None),
-    }
-}
-
-/// `"auto"`, a number, or None.
-fn prestretch_setting(
-    p: Option<&Bound<'_, PyAny>>,
-) -> PyResult<Result<Option<PrestretchSetting>, Error>> {
-    let Some(p) = p.filter(|p| !p.is_none()) else {
-        return Ok(Ok(None));
-    };
-    if let Ok(s) = p.extract::<String>() {
-        return Ok(s
-            .parse::<PrestretchSetting>()
-            .map(Some)
-            .map_err(Error::from));
-    }
-    if let Ok(x) = p.extract::<f64>() {
-        return Ok(Ok(Some(PrestretchSetting::Fixed(x))));
-    }
-    Err(PyTypeError::new_err(
-        "prestretch must be \"auto\", a float, or None",
+/// The `TypeError` for a keyword that is not a key, with the library's
+/// suggestions (as Python arguments).
+fn unexpected_keyword(name: &str) -> PyErr {
+    let hint = unknown_key(&name.replace('_', "-")).allowed;
+    let near = hint
+        .split_once("(did you mean ")
+        .and_then(|(_, rest)| rest.strip_suffix("?)"))
+        .map(|names| format!(" (did you mean {}?)", python_names(names)))
+        .unwrap_or_default();
+    PyTypeError::new_err(format!(
+        "simulate() got an unexpected keyword argument '{name}'{near}"
     ))
 }
 
-/// Runs one simulation; returns a dict of numpy arrays and the summary
-/// JSON text. See `massmuscle.simulate` for the arguments and units.
+/// Whether a TOML value has the type of key `spec` (the range is the
+/// library's to check).
+fn has_kind(spec: &KeySpec, v: &toml::Value) -> bool {
+    use toml::Value as V;
+    let number = matches!(v, V::Integer(_) | V::Float(_));
+    match spec.kind {
+        KeyKind::Float | KeyKind::Integer => number,
+        KeyKind::Bool => matches!(v, V::Boolean(_)),
+        KeyKind::Choice(_) | KeyKind::Path => matches!(v, V::String(_)),
+        KeyKind::FloatOrWord(_) => number || matches!(v, V::String(_)),
+        KeyKind::Profile => number || matches!(v, V::Array(_) | V::Table(_)),
+    }
+}
+
+/// The table of keys of a `simulate` call: `None` values are left out;
+/// a keyword that is not a key, or a value of the wrong type, is a
+/// `TypeError` naming the argument.
+fn config_table(config: &Bound<'_, PyDict>) -> PyResult<toml::Table> {
+    let mut table = toml::Table::new();
+    for (k, v) in config.iter() {
+        let name: String = k
+            .extract()
+            .map_err(|_| PyTypeError::new_err("simulate() keywords must be strings"))?;
+        let Some(spec) = key(&name) else {
+            return Err(unexpected_keyword(&name));
+        };
+        if v.is_none() {
+            continue;
+        }
+        let arg = spec.python_name();
+        let wrong_type = || -> PyResult<PyErr> {
+            Ok(PyTypeError::new_err(format!(
+                "simulate() argument '{arg}' must be {}, not {}",
+                spec.kind.python_type(),
+                v.get_type().name()?
+            )))
+        };
+        let value = match to_toml(&arg, &v) {
+            Ok(value) => value,
+            Err(e) if e.is_instance_of::<PyTypeError>(v.py()) => return Err(wrong_type()?),
+            Err(e) => return Err(e),
+        };
+        if !has_kind(spec, &value) {
+            return Err(wrong_type()?);
+        }
+        table.insert(spec.name.to_string(), value);
+    }
+    Ok(table)
+}
+
+/// Every simulation key: a list of dicts with `name` (TOML/CLI), `python_name`,
+/// `python_type` (an annotation), `unit`, `default`, `range`, `group`, `doc`.
 #[pyfunction]
-#[pyo3(signature = (fibre=None, activation=None, scale=None, mass=None, masses=None, load=None,
-    protocol=None, prestretch=None, rtol=None, atol=None, t_end=None, epsdot0=None, curvature=None,
-    strain_limit=None, time_limit=None, max_steps=None, record=true))]
-#[allow(clippy::too_many_arguments)]
+fn keys(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
+    let list = PyList::empty(py);
+    for k in KEYS {
+        let d = PyDict::new(py);
+        d.set_item("name", k.name)?;
+        d.set_item("python_name", k.python_name())?;
+        d.set_item("python_type", k.kind.python_type())?;
+        d.set_item("unit", k.unit)?;
+        d.set_item("default", k.default)?;
+        d.set_item("range", k.range)?;
+        d.set_item("group", k.group)?;
+        d.set_item("doc", k.doc)?;
+        list.append(d)?;
+    }
+    Ok(list)
+}
+
+/// Runs one simulation of the keys in `config` (Python or TOML names; None
+/// values are left out); returns a dict of numpy arrays and the summary
+/// JSON text. See `massmuscle.simulate` for the keys and the arrays.
+#[pyfunction]
+#[pyo3(signature = (config, record=true))]
 fn simulate<'py>(
     py: Python<'py>,
-    fibre: Option<String>,
-    activation: Option<f64>,
-    scale: Option<f64>,
-    mass: Option<f64>,
-    masses: Option<i64>,
-    load: Option<f64>,
-    protocol: Option<String>,
-    prestretch: Option<&Bound<'py, PyAny>>,
-    rtol: Option<f64>,
-    atol: Option<f64>,
-    t_end: Option<f64>,
-    epsdot0: Option<f64>,
-    curvature: Option<f64>,
-    strain_limit: Option<f64>,
-    time_limit: Option<f64>,
-    max_steps: Option<i64>,
+    config: &Bound<'py, PyDict>,
     record: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let prestretch = prestretch_setting(prestretch)?;
-    let build = || -> Result<massmuscle::config::SimulationPlan, Error> {
-        let config = SimulationConfig {
-            fibre,
-            epsdot0,
-            curvature,
-            activation,
-            scale,
-            mass,
-            masses: non_negative("masses", masses)?,
-            load,
-            rtol,
-            atol,
-            t_end,
-            time_limit,
-            strain_limit,
-            protocol: protocol
-                .as_deref()
-                .map(str::parse::<ProtocolKind>)
-                .transpose()?,
-            prestretch: prestretch?,
-            max_steps: non_negative("max-steps", max_steps)?,
-            ..Default::default()
-        };
-        Ok(config.resolve()?)
-    };
-    let plan = build().map_err(|e| to_py_err(py, e))?;
+    let table = config_table(config)?;
+    let plan = SimulationConfig::from_table(table)
+        .and_then(|c| c.resolve())
+        .map_err(|e| config_error(&e, Names::Python))?;
     let start = std::time::Instant::now();
-    let outcome = detached(py, || {
+    let outcome = detached(py, Names::Python, || {
         massmuscle::simulate(&plan, record).map_err(Error::from)
     })?;
     let wall = start.elapsed().as_secs_f64();
@@ -146,15 +209,19 @@ fn simulate<'py>(
     if let Some(traj) = &outcome.trajectory {
         let chain = Chain::new(&plan.muscle);
         let (rows, n) = (traj.len(), chain.masses);
+        let segments = chain.segments();
+        let dynamics = chain.dynamics().is_some();
         let (mut x, mut v, mut a) = (
             vec![0.0; rows * n],
             vec![0.0; rows * n],
             vec![0.0; rows * n],
         );
         let (mut length, mut rate, mut ke) = (vec![0.0; rows], vec![0.0; rows], vec![0.0; rows]);
-        let mut work = vec![0.0; rows * 3];
-        let mut strain = vec![0.0; rows * (n - 1)];
-        let mut force = vec![0.0; rows * (n - 1)];
+        let (mut excitation, mut activation) = (vec![0.0; rows], vec![0.0; rows]);
+        const WORK: [usize; 4] = [work::ACTIVE, work::PASSIVE, work::LOAD, work::DAMPING];
+        let mut work = vec![f64::NAN; rows * WORK.len()];
+        let mut strain = vec![0.0; rows * segments];
+        let mut force = vec![0.0; rows * segments];
         for k in 0..rows {
             let (y, dy) = (traj.state(k), traj.derivative(k));
             for p in 1..n {
@@ -162,15 +229,21 @@ fn simulate<'py>(
                 v[k * n + p] = y[2 * (p - 1) + 1];
                 a[k * n + p] = dy[2 * (p - 1) + 1];
             }
-            for i in 0..n - 1 {
-                let (e, r) = chain.segment_kinematics(y, i);
-                strain[k * (n - 1) + i] = e;
-                force[k * (n - 1) + i] = chain.segment_force(e, r).force;
+            for (i, sf) in chain.segment_forces(y).iter().enumerate() {
+                strain[k * segments + i] = chain.segment_kinematics(y, i).0;
+                force[k * segments + i] = sf.force;
             }
             length[k] = chain.length(y);
             rate[k] = chain.end_velocity(y) / plan.muscle.optimal_length;
             ke[k] = chain.kinetic_energy(y);
-            work[3 * k..3 * k + 3].copy_from_slice(&traj.work[k]);
+            let q = traj.quadratures_at(k);
+            for (c, &j) in WORK.iter().enumerate() {
+                if let Some(&w) = q.get(j) {
+                    work[WORK.len() * k + c] = w;
+                }
+            }
+            excitation[k] = traj.input[k];
+            activation[k] = chain.activation_level(y);
         }
         let grid = |data: Vec<f64>, cols: usize| {
             Array2::from_shape_vec((rows, cols), data)
@@ -181,17 +254,27 @@ fn simulate<'py>(
         out.set_item("x", grid(x, n))?;
         out.set_item("v", grid(v, n))?;
         out.set_item("a", grid(a, n))?;
-        out.set_item("segment_strain", grid(strain, n - 1))?;
-        out.set_item("segment_force", grid(force, n - 1))?;
-        out.set_item("work", grid(work, 3))?;
+        out.set_item("segment_strain", grid(strain, segments))?;
+        out.set_item("segment_force", grid(force, segments))?;
+        out.set_item("work", grid(work, WORK.len()))?;
         out.set_item("length", PyArray1::from_vec(py, length))?;
         out.set_item("strain_rate", PyArray1::from_vec(py, rate))?;
         out.set_item("kinetic_energy", PyArray1::from_vec(py, ke))?;
+        if dynamics {
+            out.set_item("excitation", PyArray1::from_vec(py, excitation))?;
+            out.set_item("activation", PyArray1::from_vec(py, activation))?;
+        } else {
+            out.set_item("excitation", py.None())?;
+            out.set_item("activation", py.None())?;
+        }
     }
     Ok(out)
 }
 
-/// Converts a Python value of a sweep spec into TOML.
+/// Converts a Python value of key `key` (a simulate keyword or a sweep
+/// spec entry) into TOML: bools, ints, floats, strings, paths, dicts and
+/// other mappings, lists and other iterables, numpy scalars and arrays.
+/// An unsupported type is a `TypeError`.
 fn to_toml(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
     if v.is_instance_of::<PyBool>() {
         return Ok(toml::Value::Boolean(v.extract()?));
@@ -205,11 +288,31 @@ fn to_toml(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
     if v.is_instance_of::<PyString>() {
         return Ok(toml::Value::String(v.extract()?));
     }
-    if let Ok(d) = v.cast::<PyDict>() {
+    // numpy scalars and arrays: their Python equivalents.
+    if v.hasattr("dtype")? && v.hasattr("tolist")? {
+        return to_toml(key, &v.call_method0("tolist")?);
+    }
+    // os.PathLike
+    if v.hasattr("__fspath__")? {
+        if let Ok(s) = v.call_method0("__fspath__")?.extract::<String>() {
+            return Ok(toml::Value::String(s));
+        }
+    }
+    let items = if let Ok(d) = v.cast::<PyDict>() {
+        Some(d.items())
+    } else if v.hasattr("items")? && v.hasattr("keys")? {
+        v.call_method0("items")?.extract().ok()
+    } else {
+        None
+    };
+    if let Some(items) = items {
         let mut t = toml::Table::new();
-        for (k, item) in d.iter() {
-            let k: String = k.extract()?;
-            t.insert(k.clone(), to_toml(&format!("{key}.{k}"), &item)?);
+        for item in items.iter() {
+            let (k, value): (Bound<'_, PyAny>, Bound<'_, PyAny>) = item.extract()?;
+            let k: String = k.extract().map_err(|_| {
+                PyTypeError::new_err(format!("`{key}`: mapping keys must be strings"))
+            })?;
+            t.insert(k.clone(), to_toml(&format!("{key}.{k}"), &value)?);
         }
         return Ok(toml::Value::Table(t));
     }
@@ -217,12 +320,12 @@ fn to_toml(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
         let items: PyResult<Vec<toml::Value>> = iter.map(|i| to_toml(key, &i?)).collect();
         return Ok(toml::Value::Array(items?));
     }
-    // numpy scalars and other numbers
+    // other numbers
     if let Ok(x) = v.extract::<f64>() {
         return Ok(toml::Value::Float(x));
     }
     Err(PyTypeError::new_err(format!(
-        "sweep key `{key}`: unsupported value type {}",
+        "`{key}`: unsupported value type {}",
         v.get_type().name()?
     )))
 }
@@ -306,7 +409,9 @@ fn sweep<'py>(
         force,
         table_name: String::new(),
     };
-    let report = detached(py, || run_sweep(&parsed, &text, &out, &opts, &|_, _| {}))?;
+    let report = detached(py, Names::Toml, || {
+        run_sweep(&parsed, &text, &out, &opts, &|_, _| {})
+    })?;
     results_to_py(py, &report.results)
 }
 
@@ -333,7 +438,9 @@ fn study<'py>(
         force,
         table_name: String::new(),
     };
-    let report = detached(py, || run_study(&out, masses as usize, &opts, &|_, _| {}))?;
+    let report = detached(py, Names::Toml, || {
+        run_study(&out, masses as usize, &opts, &|_, _| {})
+    })?;
     results_to_py(py, &report.sweep.results)
 }
 
@@ -390,6 +497,7 @@ fn passive_force_length<'py>(
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", massmuscle::VERSION)?;
     m.add("SimulationError", m.py().get_type::<SimulationError>())?;
+    m.add_function(wrap_pyfunction!(keys, m)?)?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(sweep, m)?)?;
     m.add_function(wrap_pyfunction!(study, m)?)?;
