@@ -50,7 +50,9 @@ def test_arrays_have_the_documented_shapes_and_units():
     for name in ["x", "v", "a"]:
         assert getattr(r, name).shape == (T, 10)
     assert r.segment_strain.shape == (T, 9) and r.segment_force.shape == (T, 9)
-    assert r.work.shape == (T, 3)
+    assert r.work.shape == (T, 4)
+    assert np.all(r.work[:, 3] == 0)  # no damping
+    assert r.excitation is None and r.activation is None
     assert np.all(r.x[:, 0] == 0) and np.all(r.v[:, 0] == 0)
     # Metres: the base muscle is 34 mm long at rest.
     assert r.length[0] == pytest.approx(0.034)
