@@ -335,7 +335,7 @@ mod tests {
         let u = 0.5;
         let a_ss = d.steady_state(u);
         assert!((a_ss - 0.5 / 0.9).abs() < 1e-15);
-        assert_eq!(d.rate(u, a_ss).abs() < 1e-12, true);
+        assert!(d.rate(u, a_ss).abs() < 1e-12);
         // The closed form solves the ODE: central difference of a(t).
         let h = 1e-6;
         for t in [0.001, 0.01, 0.05] {

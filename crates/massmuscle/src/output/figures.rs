@@ -5,7 +5,6 @@
 use crate::error::Error;
 use crate::model::Chain;
 use crate::protocol::Trajectory;
-use crate::study::PointResult;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::Path;
@@ -282,47 +281,50 @@ where
     Ok(())
 }
 
+/// One point of the study's ratio-against-mass figure. The figure takes
+/// plain values, so that the output layer knows nothing of sweeps (the
+/// study layer, above it, converts its results).
+#[derive(Debug, Clone, Copy)]
+pub struct RatioPoint<'a> {
+    /// `I` or `II`.
+    pub simulation: &'a str,
+    /// `slow` or `fast`.
+    pub fibre: &'a str,
+    /// The activation, as written in the spec (a curve per value).
+    pub activation: &'a str,
+    /// Muscle mass, kg.
+    pub mass_kg: f64,
+    /// `max_strain_rate / epsdot0`.
+    pub ratio: f64,
+    /// Whether the point's status is `ok` (others are marked).
+    pub ok: bool,
+}
+
 /// `strain_rate_vs_mass.svg` and `.png`: the ratio against muscle mass, one
 /// curve per activation, a panel per fibre type and simulation. Points whose
 /// status is not `ok` are marked with a cross.
-pub fn strain_rate_vs_mass(dir: &Path, results: &[PointResult]) -> Result<(), Error> {
-    let coord = |r: &PointResult, key: &str| {
-        r.coordinates
-            .iter()
-            .find(|(k, _)| k == key)
-            .map(|(_, v)| v.clone())
-    };
+pub fn strain_rate_vs_mass(dir: &Path, points: &[RatioPoint<'_>]) -> Result<(), Error> {
     let mut panels = vec![];
     for sim in ["I", "II"] {
         for fibre in ["slow", "fast"] {
-            let mut activations: Vec<String> = vec![];
-            for r in results
-                .iter()
-                .filter(|r| r.simulation == sim && coord(r, "fibre").as_deref() == Some(fibre))
-            {
-                if let Some(a) = coord(r, "activation") {
-                    if !activations.contains(&a) {
-                        activations.push(a);
-                    }
+            let in_panel = |p: &&RatioPoint<'_>| p.simulation == sim && p.fibre == fibre;
+            let mut activations: Vec<&str> = vec![];
+            for p in points.iter().filter(in_panel) {
+                if !activations.contains(&p.activation) {
+                    activations.push(p.activation);
                 }
             }
             let curves = activations
                 .iter()
                 .map(|a| {
-                    let mut pts: Vec<(f64, f64, bool)> = results
+                    let mut pts: Vec<(f64, f64, bool)> = points
                         .iter()
-                        .filter(|r| {
-                            r.simulation == sim
-                                && coord(r, "fibre").as_deref() == Some(fibre)
-                                && coord(r, "activation").as_ref() == Some(a)
-                        })
-                        .filter_map(|r| {
-                            r.max_strain_rate_ratio
-                                .map(|y| (r.mass_kg, y, r.status == "ok"))
-                        })
+                        .filter(in_panel)
+                        .filter(|p| p.activation == *a)
+                        .map(|p| (p.mass_kg, p.ratio, p.ok))
                         .collect();
                     pts.sort_by(|p, q| p.0.total_cmp(&q.0));
-                    (a.clone(), pts)
+                    (a.to_string(), pts)
                 })
                 .collect();
             let name = if sim == "I" {

@@ -21,6 +21,9 @@ pub enum Direction {
 /// derivative at step ends and `None` at points of the dense output.
 pub type EventFunction<'a> = Box<dyn Fn(f64, &[f64], Option<&[f64]>) -> f64 + 'a>;
 
+/// A condition on the state at a located root (see [`Event::accept`]).
+pub type RootCondition<'a> = Box<dyn Fn(f64, &[f64]) -> bool + 'a>;
+
 /// An event: a sign change of `g` in `direction`.
 pub struct Event<'a> {
     /// The event function.
@@ -32,7 +35,7 @@ pub struct Event<'a> {
     /// A condition the state at the located root must meet (else the
     /// crossing is ignored): e.g. a velocity minimum counts as the
     /// shortening peak only while the muscle shortens.
-    pub accept: Option<Box<dyn Fn(f64, &[f64]) -> bool + 'a>>,
+    pub accept: Option<RootCondition<'a>>,
 }
 
 /// The stored solution: accepted steps and event points, in order.

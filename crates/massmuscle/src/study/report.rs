@@ -70,7 +70,21 @@ pub fn run_study(
         plan.muscle.mass() * 1e3
     );
     figures::figure_s1(dir, &chain, traj, &title)?;
-    figures::strain_rate_vs_mass(dir, &sweep.results)?;
+    let points: Vec<figures::RatioPoint<'_>> = sweep
+        .results
+        .iter()
+        .filter_map(|r| {
+            Some(figures::RatioPoint {
+                simulation: &r.simulation,
+                fibre: coord(r, "fibre")?,
+                activation: coord(r, "activation")?,
+                mass_kg: r.mass_kg,
+                ratio: r.max_strain_rate_ratio?,
+                ok: r.status == "ok",
+            })
+        })
+        .collect();
+    figures::strain_rate_vs_mass(dir, &points)?;
     let wall_seconds = start.elapsed().as_secs_f64();
     let report = report_markdown(&sweep, masses, wall_seconds, s1.stats.steps);
     write_atomic(&dir.join("report.md"), report.as_bytes())?;
