@@ -67,7 +67,7 @@ fn parse_args(mut it: impl Iterator<Item = String>) -> Result<Args, String> {
 
 fn plan(masses: usize, rtol: f64, atol: f64) -> SimulationPlan {
     SimulationConfig {
-        fibre: Some("fast".into()),
+        fibre: Some(massmuscle::config::FibrePreset::Fast),
         scale: Some(1.0),
         activation: Some(0.2),
         load: Some(0.01),
@@ -296,7 +296,7 @@ fn study_sample(args: &Args) {
     let (mut ours, mut theirs, mut per_point_ii) = (0.0, 0.0, 0.0);
     for (fibre, scale, q) in STUDY_SAMPLE {
         let config = SimulationConfig {
-            fibre: Some(fibre.into()),
+            fibre: Some(fibre.parse().expect("fibre preset")),
             scale: Some(scale),
             activation: Some(q),
             ..Default::default()
