@@ -159,18 +159,7 @@ pub fn run_events<S: OdeSystem + Piecewise>(
         quadratures: sys.quadrature_dim(),
         ..Default::default()
     });
-    let sample = |traj: &mut Option<Trajectory>, ode: &Radau5<'_, S>| {
-        if let Some(tr) = traj.as_mut() {
-            tr.push(
-                ode.t(),
-                ode.y(),
-                ode.dydt(),
-                ode.quadratures(),
-                sys.input(ode.t()),
-            );
-        }
-    };
-    sample(&mut traj, &ode);
+    sample(&mut traj, &ode, sys);
     let mut g_prev: Vec<f64> = events
         .iter()
         .map(|e| (e.g)(0.0, y0, Some(ode.dydt())))
@@ -179,7 +168,7 @@ pub fn run_events<S: OdeSystem + Piecewise>(
     loop {
         // A failed step leaves the state at its start.
         ode.step().map_err(|e| fail(e, ode.y()))?;
-        sample(&mut traj, &ode);
+        sample(&mut traj, &ode, sys);
         let (t0, t1) = (ode.t_prev(), ode.t());
         let time_tol = 4.0 * f64::EPSILON * t1.max(1e-300);
         let g_now: Vec<f64> = events
@@ -257,6 +246,19 @@ pub fn run_events<S: OdeSystem + Piecewise>(
     }
 }
 
+/// Records the solver's current state (if a trajectory is kept).
+fn sample<S: OdeSystem + Piecewise>(traj: &mut Option<Trajectory>, ode: &Radau5<'_, S>, sys: &S) {
+    if let Some(tr) = traj.as_mut() {
+        tr.push(
+            ode.t(),
+            ode.y(),
+            ode.dydt(),
+            ode.quadratures(),
+            sys.input(ode.t()),
+        );
+    }
+}
+
 fn finish<S: OdeSystem>(
     ode: Radau5<'_, S>,
     end: LoopEnd,
@@ -290,15 +292,7 @@ fn land<S: OdeSystem + Piecewise>(
     ode.set_t_bound(t_event);
     while !ode.finished() {
         ode.step()?;
-        if let Some(tr) = traj.as_mut() {
-            tr.push(
-                ode.t(),
-                ode.y(),
-                ode.dydt(),
-                ode.quadratures(),
-                sys.input(ode.t()),
-            );
-        }
+        sample(traj, ode, sys);
     }
     ode.set_t_bound(bound);
     Ok(())
