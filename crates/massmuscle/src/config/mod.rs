@@ -12,7 +12,7 @@ use crate::model::drive::{ActivationDynamics, Excitation, ACTIVATION_BETA, ACTIV
 use crate::model::muscle::{BaseMuscle, Fibre, FibreKind, MuscleSpec, Profiles, BASE_MUSCLE};
 use keys::range_error;
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Default relative tolerance: the peak strain rate is then accurate to
 /// better than 1e-6 relative across the study grid (see the README's
@@ -298,11 +298,14 @@ pub fn read_excitation_table(path: &Path) -> Result<Excitation, ConfigError> {
     const KEY: &str = "excitation-file";
     let text = read_input_file(path, KEY)?;
     let (mut t, mut u) = (vec![], vec![]);
+    let mut seen_line = false;
     for (k, line) in text.lines().enumerate() {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
+        let first = !seen_line;
+        seen_line = true;
         let fail = |why: &str| {
             ConfigError::new(
                 KEY,
@@ -313,15 +316,8 @@ pub fn read_excitation_table(path: &Path) -> Result<Excitation, ConfigError> {
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
         let parsed: Option<Vec<f64>> = fields.iter().map(|f| f.parse::<f64>().ok()).collect();
         match parsed {
-            None if t.is_empty()
-                && u.is_empty()
-                && k == text
-                    .lines()
-                    .position(|l| !l.trim().is_empty() && !l.trim().starts_with('#'))
-                    .unwrap_or(0) =>
-            {
-                continue
-            } // header
+            // Only the first non-comment line may be a header.
+            None if first => continue,
             None => return Err(fail("rows of two numbers `time_s,excitation`")),
             Some(v) if v.len() != 2 => return Err(fail("rows of two numbers `time_s,excitation`")),
             Some(v) => {
@@ -849,11 +845,6 @@ impl SimulationPlan {
         }
         c
     }
-}
-
-/// An absolute form of a path given relative to the working folder.
-pub fn absolute(path: &str) -> PathBuf {
-    std::path::absolute(path).unwrap_or_else(|_| PathBuf::from(path))
 }
 
 #[cfg(test)]
