@@ -127,6 +127,15 @@ pub const KINK_BAND_RELATIVE: f64 = 1e-4;
 /// same accuracy (`massmuscle-bench cases`, see bench/results).
 pub const NEWTON_ITERATIONS_AT_KINK: usize = 10;
 
+/// Newton iterations per step under length control (with the Jacobian at
+/// the predicted end of the step, `protocol::length::length_control_options`).
+/// With ten, most Newton failures of the isometric contraction with a
+/// tendon were still steps predicted to fall short after two iterations at
+/// rate 0.5, as segments came to rest and reversed (N = 16: 215 failures
+/// in 500 steps). Fifteen and the predicted Jacobian: 30 failures in 340
+/// steps, 32 % fewer instructions; the work loop 16 % fewer (callgrind).
+pub const NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL: usize = 15;
+
 impl Chain {
     /// The chain of a resolved muscle under its constant load.
     pub fn new(spec: &MuscleSpec) -> Self {
@@ -337,10 +346,21 @@ impl Chain {
         strain_rate: f64,
         activation: f64,
     ) -> SegmentForce {
-        let (fa, dfa) = self.active_curve.eval(strain);
-        let (fv, dfv) = law.force_velocity.eval(strain_rate);
-        let (fp, dfp) = self.passive_curve.eval(strain);
         let q = law.weight * activation;
+        // An unactivated segment (a passive phase before the first burst,
+        // a zero activation weight) skips Otten's curve and Fv: two powf and
+        // an exp per segment, about a third of the right-hand side. The
+        // result is the same bits, every active term being a product by
+        // q = 0.
+        let ((fa, dfa), (fv, dfv)) = if q == 0.0 {
+            ((0.0, 0.0), (0.0, 0.0))
+        } else {
+            (
+                self.active_curve.eval(strain),
+                law.force_velocity.eval(strain_rate),
+            )
+        };
+        let (fp, dfp) = self.passive_curve.eval(strain);
         let f0 = law.f0;
         let mut sf = SegmentForce {
             force: f0 * (q * fa * fv + fp),

@@ -14,10 +14,28 @@ use super::metrics::{
 use super::Outcome;
 use crate::config::{LengthControl, ProtocolKind, SimulationPlan};
 use crate::error::SimulationError;
-use crate::model::chain::work;
+use crate::model::chain::{work, NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL};
 use crate::model::ends::{EndCondition, StrainPath, Tendon};
 use crate::model::Chain;
 use crate::solve::SolverStats;
+use crate::solve::{JacobianPoint, RadauOptions};
+
+/// The solver options of a length-controlled run: those of a free
+/// contraction, with the Jacobian evaluated at the predicted end of each
+/// step and more Newton iterations. Under length control segments come to
+/// rest and reverse again and again, so steps straddle the Fv kink far more
+/// often than in a free contraction (which crosses it once per segment);
+/// see [`NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL`] for the measurements.
+/// Free contractions keep RADAU5's choices: there these two changes are
+/// neutral (-3 % to +1 % instructions), and the seed study's table is
+/// pinned bit for bit.
+pub fn length_control_options(chain: &Chain, plan: &SimulationPlan) -> RadauOptions {
+    RadauOptions {
+        max_newton_iterations: NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL,
+        jacobian_point: JacobianPoint::Predicted,
+        ..solver_options(chain, &plan.solver, plan.muscle.fibre.epsdot0)
+    }
+}
 
 /// The end condition of a length-controlled plan: the last mass driven,
 /// or a tendon whose far end is driven and whose initial strain carries
@@ -91,7 +109,7 @@ fn run_tracking_extremes(
         force: f_start,
     };
     let mut min = max;
-    let opts = solver_options(chain, &plan.solver, plan.muscle.fibre.epsdot0);
+    let opts = length_control_options(chain, plan);
     let run = run_events(chain, y0, t_end, opts, &events, stops, record, |_, t, y| {
         let force = chain.end_force(t, y);
         if force > max.force {
@@ -157,7 +175,7 @@ fn rise_times(
     if found.iter().all(Option::is_some) {
         return Ok(found);
     }
-    let opts = solver_options(chain, &plan.solver, plan.muscle.fibre.epsdot0);
+    let opts = length_control_options(chain, plan);
     let run = run_events(chain, y0, t_end, opts, &events, &[], false, |k, t, _| {
         if found[k].is_none() {
             found[k] = Some(t);

@@ -24,6 +24,11 @@ struct Search<'a> {
     integrations: usize,
     /// Best interior result so far: (|residual|, strain).
     best: Option<(f64, f64)>,
+    /// Every contraction run so far, by initial strain, when no trajectory
+    /// is wanted: the answer is always one of them (a scan point, Brent's
+    /// last iterate or the best point), so the final run is looked up, not
+    /// repeated (the same bits: a run is deterministic).
+    runs: Option<Vec<(f64, Contraction)>>,
 }
 
 impl Search<'_> {
@@ -32,14 +37,34 @@ impl Search<'_> {
         let c = contraction_from_strain(self.plan, strain, false)?;
         self.stats.accumulate(&c.stats);
         self.integrations += 1;
-        if !c.peak.interior || c.peak.velocity >= 0.0 {
-            return Ok(None);
+        let r = (c.peak.interior && c.peak.velocity < 0.0)
+            .then(|| c.peak.length / self.plan.muscle.optimal_length - 1.0);
+        if let Some(runs) = &mut self.runs {
+            runs.push((strain, c));
         }
-        let r = c.peak.length / self.plan.muscle.optimal_length - 1.0;
-        if self.best.is_none_or(|(b, _)| r.abs() < b) {
-            self.best = Some((r.abs(), strain));
+        if let Some(r) = r {
+            if self.best.is_none_or(|(b, _)| r.abs() < b) {
+                self.best = Some((r.abs(), strain));
+            }
         }
-        Ok(Some(r))
+        Ok(r)
+    }
+
+    /// The contraction from `strain`, recorded if `record`: looked up among
+    /// the runs of the search when it holds one, else run.
+    fn contraction(&mut self, strain: f64, record: bool) -> Result<Contraction, SimulationError> {
+        let found = self.runs.as_mut().and_then(|runs| {
+            runs.iter()
+                .position(|(e, _)| *e == strain)
+                .map(|k| runs.swap_remove(k).1)
+        });
+        if let Some(c) = found {
+            return Ok(c);
+        }
+        let c = contraction_from_strain(self.plan, strain, record)?;
+        self.stats.accumulate(&c.stats);
+        self.integrations += 1;
+        Ok(c)
     }
 }
 
@@ -50,6 +75,7 @@ pub fn auto_prestretch(plan: &SimulationPlan, record: bool) -> Result<Outcome, S
         stats: SolverStats::default(),
         integrations: 0,
         best: None,
+        runs: (!record).then(Vec::new),
     };
     let mut prev = (0.0, search.residual(0.0)?);
     let steps = (PRESTRETCH_MAX / SCAN_STEP).round() as usize;
@@ -98,9 +124,7 @@ pub fn auto_prestretch(plan: &SimulationPlan, record: bool) -> Result<Outcome, S
             false,
         ),
     };
-    let c: Contraction = contraction_from_strain(plan, strain, record)?;
-    search.stats.accumulate(&c.stats);
-    search.integrations += 1;
+    let c = search.contraction(strain, record)?;
     let mut outcome = Outcome::from_contraction(plan, c, Some(strain));
     if let (false, Metrics::Shortening(m)) = (reachable, &mut outcome.metrics) {
         m.status = Status::Unreachable;

@@ -47,6 +47,9 @@ pub struct RadauOptions {
     pub step_ratio_bounds: (f64, f64),
     /// Use Gustafsson's predictive controller (RADAU5's default).
     pub predictive_controller: bool,
+    /// Where a fresh Jacobian is evaluated: at the start of the step
+    /// (RADAU5) or at the predicted end of it.
+    pub jacobian_point: JacobianPoint,
     /// Layout of the Newton systems: the second-order reduction when the
     /// system declares it (default), the plain band, or dense.
     pub linear_algebra: LinearAlgebra,
@@ -69,10 +72,26 @@ impl Default for RadauOptions {
             keep_step_ratio: (1.0, 1.2),
             step_ratio_bounds: (0.2, 8.0),
             predictive_controller: true,
+            jacobian_point: JacobianPoint::StepStart,
             linear_algebra: LinearAlgebra::Auto,
             cancel: None,
         }
     }
+}
+
+/// Where [`Radau5`] evaluates a fresh Jacobian.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum JacobianPoint {
+    /// At `(t, y)`, the start of the step (RADAU5).
+    #[default]
+    StepStart,
+    /// At `(t + h, y + z3)`, the end of the step as extrapolated from the
+    /// last collocation polynomial (as BDF codes evaluate J at their
+    /// predictor); at the start when there is no polynomial yet or the
+    /// prediction lies outside the right-hand side's domain. A state that
+    /// is about to cross a kink of the right-hand side is then linearised
+    /// on the side it goes to.
+    Predicted,
 }
 
 /// Counters a numerical analyst asks for.
@@ -567,13 +586,15 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
                 });
             }
             let (h, last) = self.choose_step_size()?;
+            // Starting values first: a Jacobian at the predicted end of the
+            // step needs them (the two phases are otherwise independent).
+            self.starting_values(h);
             if !self.prepare_newton_matrices(h)? {
                 // Singular iteration matrix: halve the step and retry.
                 self.h *= 0.5;
                 self.rejected_last = true;
                 continue;
             }
-            self.starting_values(h);
             let newton = self.solve_collocation(h);
             if !newton.converged {
                 self.stats.rejected_steps += 1;
@@ -620,7 +641,21 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
     /// when a matrix is singular.
     fn prepare_newton_matrices(&mut self, h: f64) -> Result<bool, SolverError> {
         if self.recompute_jac && !self.jac_current {
-            if let Err(e) = self.newton.evaluate(self.sys, self.t, &self.y) {
+            let mut evaluated = None;
+            if self.opts.jacobian_point == JacobianPoint::Predicted && self.cont_valid {
+                for i in 0..self.n {
+                    self.scratch2[i] = self.y[i] + self.z[2][i];
+                }
+                evaluated = self
+                    .newton
+                    .evaluate(self.sys, self.t + h, &self.scratch2)
+                    .ok();
+            }
+            let evaluated = match evaluated {
+                Some(()) => Ok(()),
+                None => self.newton.evaluate(self.sys, self.t, &self.y),
+            };
+            if let Err(e) = evaluated {
                 return Err(SolverError::StepSizeTooSmall {
                     t: self.t,
                     h,
