@@ -403,3 +403,53 @@ fn force_velocity_fit_recovers_the_fibre_at_vanishing_mass() {
     let bad = plan("protocol = \"isometric\"\nt-end = 0.1\n");
     assert!(force_velocity_curve(&bad, &[0.1], None).is_err());
 }
+
+/// Under length control the works are under error control, so the work
+/// per cycle follows rtol: at N = 64, one cycle of the cyclic protocol,
+/// rtol 1e-8 and 1e-9 agree with rtol 1e-11 to within 2 rtol (measured
+/// 0.4 and 0.8 rtol; with the works riding along uncontrolled, 5.4 and
+/// 7.2 rtol).
+#[test]
+fn the_work_per_cycle_follows_rtol() {
+    let base =
+        format!("{CYCLIC}fibre = \"fast\"\ncycles = 1\nmasses = 64\n").replace("masses = 8\n", "");
+    let work = |rtol: f64| {
+        let o = run(
+            &format!("{base}rtol = {rtol:e}\natol = {:e}\n", rtol * 1e-2),
+            false,
+        );
+        work_loop(&o).work_per_cycle_j[0]
+    };
+    let reference = work(1e-11);
+    for rtol in [1e-8, 1e-9] {
+        let err = (work(rtol) / reference - 1.0).abs();
+        println!("rtol {rtol:e}: work per cycle off by {err:.2e}");
+        assert!(err < 2.0 * rtol, "rtol {rtol:e}: {err:e}");
+    }
+}
+
+/// Rise times are located on the dense output and then polished on the
+/// state landed on, so they are as accurate as the state: at rtol 1e-8
+/// within 1e-8 (relative) of rtol 1e-12 (measured 1e-9 and 4e-9 for the
+/// 50 % and 90 % times; from the dense output alone 2e-8 and 6.5e-8).
+#[test]
+fn rise_times_are_as_accurate_as_the_state() {
+    let base = "fibre = \"fast\"\nmasses = 16\nprotocol = \"isometric\"\ntendon-slack = 1\n\
+                excitation = \"step\"\nexcitation-max = 1\nt-end = 0.3\n";
+    let at = |rtol: f64| {
+        let o = run(
+            &format!("{base}rtol = {rtol:e}\natol = {:e}\n", rtol * 1e-2),
+            false,
+        );
+        *isometric(&o)
+    };
+    let (coarse, fine) = (at(1e-8), at(1e-12));
+    for (a, b) in [
+        (coarse.force_rise_time_50_s, fine.force_rise_time_50_s),
+        (coarse.force_rise_time_90_s, fine.force_rise_time_90_s),
+    ] {
+        let err = (a.unwrap() / b.unwrap() - 1.0).abs();
+        println!("rise time off by {err:.2e}");
+        assert!(err < 1e-8, "{err:e}");
+    }
+}

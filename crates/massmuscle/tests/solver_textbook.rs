@@ -417,3 +417,63 @@ fn a_bordered_driver_state_gives_the_same_solution_as_a_full_band() {
         x(t_end)
     );
 }
+
+/// A slow state with a fast quadrature: y' = -y, and q' = cos(omega t) y.
+/// The state alone lets the steps grow far beyond the integrand's period;
+/// with the quadrature under error control its error follows rtol.
+struct FastQuadrature {
+    omega: f64,
+}
+
+impl OdeSystem for FastQuadrature {
+    fn dim(&self) -> usize {
+        1
+    }
+    fn bandwidth(&self) -> Bandwidth {
+        Bandwidth { lower: 0, upper: 0 }
+    }
+    fn rhs(&self, _t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError> {
+        dy[0] = -y[0];
+        Ok(())
+    }
+    fn jacobian(&self, _t: f64, _y: &[f64], j: &mut BandMatrix<f64>) -> Result<(), DomainError> {
+        j.set(0, 0, -1.0);
+        Ok(())
+    }
+    fn quadrature_dim(&self) -> usize {
+        1
+    }
+    fn quadrature(&self, t: f64, y: &[f64], g: &mut [f64]) {
+        g[0] = (self.omega * t).cos() * y[0];
+    }
+}
+
+#[test]
+fn quadratures_under_error_control_follow_rtol() {
+    let sys = FastQuadrature { omega: 40.0 };
+    let t_end: f64 = 3.0;
+    // int_0^T cos(w t) e^-t dt = Re[(e^{(iw - 1) T} - 1) / (iw - 1)]
+    //   = (1 - e^-T cos(wT) + w e^-T sin(wT)) / (1 + w^2).
+    let exact = {
+        let (w, decay) = (sys.omega, (-t_end).exp());
+        (1.0 - decay * (w * t_end).cos() + w * decay * (w * t_end).sin()) / (1.0 + w * w)
+    };
+    let run = |rtol: f64, controlled: bool| {
+        let opts = RadauOptions {
+            rtol,
+            atol: vec![rtol],
+            quadrature_atol: controlled.then(|| vec![rtol]),
+            ..Default::default()
+        };
+        let mut ode = Radau5::new(&sys, 0.0, &[1.0], t_end, opts).unwrap();
+        while ode.step().unwrap() {}
+        ((ode.quadratures()[0] - exact).abs(), ode.stats().steps)
+    };
+    for rtol in [1e-6, 1e-8] {
+        let (err, steps) = run(rtol, true);
+        let (loose, loose_steps) = run(rtol, false);
+        println!("rtol {rtol:e}: controlled {err:.2e} in {steps} steps, riding along {loose:.2e} in {loose_steps}");
+        assert!(err < 10.0 * rtol, "rtol {rtol:e}: {err:e}");
+        assert!(loose > 100.0 * err, "the control must matter here");
+    }
+}

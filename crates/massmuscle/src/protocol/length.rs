@@ -29,10 +29,18 @@ use crate::solve::{JacobianPoint, RadauOptions};
 /// Free contractions keep RADAU5's choices: there these two changes are
 /// neutral (-3 % to +1 % instructions), and the seed study's table is
 /// pinned bit for bit.
+///
+/// The works and the metabolic energy (the quadratures, when energy
+/// accounting is on) are under error control, with `atol` in units of
+/// `F0 L0`: the work per cycle is a work loop's metric, and uncontrolled it
+/// was 20-100x less accurate than the state (a quadrature over stage values
+/// of the stiff velocities sees the stage order, 3).
 pub fn length_control_options(chain: &Chain, plan: &SimulationPlan) -> RadauOptions {
+    let work_scale = chain.f0 * chain.l0 * chain.segments() as f64;
     RadauOptions {
         max_newton_iterations: NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL,
         jacobian_point: JacobianPoint::Predicted,
+        quadrature_atol: Some(vec![plan.solver.atol * work_scale]),
         ..solver_options(chain, &plan.solver, plan.muscle.fibre.epsdot0)
     }
 }
@@ -176,14 +184,39 @@ fn rise_times(
         return Ok(found);
     }
     let opts = length_control_options(chain, plan);
-    let run = run_events(chain, y0, t_end, opts, &events, &[], false, |k, t, _| {
+    let run = run_events(chain, y0, t_end, opts, &events, &[], false, |k, t, y| {
         if found[k].is_none() {
-            found[k] = Some(t);
+            found[k] = Some(polished_crossing(chain, t, y, levels[k]));
         }
     })
     .map_err(|e| SimulationError::from_solver(e.error, None))?;
     stats.accumulate(&run.stats);
     Ok(found)
+}
+
+/// The crossing time of `level`, polished by one Newton step on the state
+/// the loop landed on. The loop finds the crossing on the dense output
+/// (the collocation polynomial, accurate to about the internal tolerance)
+/// and then lands there with a step, whose end is as accurate as any step
+/// end: `F_end` there misses the level by the dense output's error, and
+/// `dF_end/dt` (analytic) turns that miss into a time correction. Rise
+/// times at rtol 1e-8 then agree with rtol 1e-12 to the state's accuracy,
+/// not the dense output's (tests/protocols.rs).
+fn polished_crossing(chain: &Chain, t: f64, y: &[f64], level: f64) -> f64 {
+    let miss = chain.end_force(t, y) - level;
+    match chain.end_force_rate(t, y) {
+        Ok(rate) if rate > 0.0 => {
+            let dt = miss / rate;
+            // A Newton step far larger than the dense output's error would
+            // mean a force that is not locally linear here: keep the root.
+            if dt.is_finite() && dt.abs() <= 1e-3 * t.max(f64::MIN_POSITIVE) {
+                t - dt
+            } else {
+                t
+            }
+        }
+        _ => t,
+    }
 }
 
 /// The energies of a state (kinetic, a driven last mass included; and

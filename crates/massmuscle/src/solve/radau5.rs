@@ -50,6 +50,13 @@ pub struct RadauOptions {
     /// Where a fresh Jacobian is evaluated: at the start of the step
     /// (RADAU5) or at the predicted end of it.
     pub jacobian_point: JacobianPoint,
+    /// Absolute tolerances of the quadratures (length 1: the same for all)
+    /// to put them under error control, as CVODES's `CVodeSetQuadErrCon`
+    /// does; `None` (the default): they ride along. Under control, a step
+    /// is accepted only when the quadratures' own error estimate (the
+    /// RADAU5 estimate of a component the state does not feed back on)
+    /// passes as well, so a metric that is a quadrature follows `rtol`.
+    pub quadrature_atol: Option<Vec<f64>>,
     /// Layout of the Newton systems: the second-order reduction when the
     /// system declares it (default), the plain band, or dense.
     pub linear_algebra: LinearAlgebra,
@@ -73,6 +80,7 @@ impl Default for RadauOptions {
             step_ratio_bounds: (0.2, 8.0),
             predictive_controller: true,
             jacobian_point: JacobianPoint::StepStart,
+            quadrature_atol: None,
             linear_algebra: LinearAlgebra::Auto,
             cancel: None,
         }
@@ -292,6 +300,13 @@ pub struct Radau5<'s, S: OdeSystem + ?Sized> {
     scratch: Vec<f64>,
     scratch2: Vec<f64>,
     quad_buf: Vec<f64>,
+    /// Quadrature error control: the integrands at the stages of the
+    /// current attempt, at the start of the step (when `quad_g0_valid`),
+    /// and the internal absolute tolerances; empty when not controlled.
+    quad_stage: [Vec<f64>; 3],
+    quad_g0: Vec<f64>,
+    quad_g0_valid: bool,
+    quad_atol: Vec<f64>,
 
     cont: [Vec<f64>; 4],
     cont_valid: bool,
@@ -351,6 +366,14 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
         sys.rhs(t0, y0, &mut f0)
             .map_err(SolverError::InitialState)?;
         let nq = sys.quadrature_dim();
+        // Mapped like the state's: rtol' * atol / rtol.
+        let quad_atol: Vec<f64> = match &opts.quadrature_atol {
+            Some(a) if nq > 0 => (0..nq)
+                .map(|j| rtol * if a.len() == 1 { a[0] } else { a[j] } / opts.rtol)
+                .collect(),
+            _ => Vec::new(),
+        };
+        let controlled_nq = quad_atol.len();
         let scal: Vec<f64> = (0..n).map(|i| atol[i] + rtol * y0[i].abs()).collect();
         let mut me = Self {
             sys,
@@ -382,6 +405,10 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             scratch: vec![0.0; n],
             scratch2: vec![0.0; n],
             quad_buf: vec![0.0; nq],
+            quad_stage: std::array::from_fn(|_| vec![0.0; controlled_nq]),
+            quad_g0: vec![0.0; controlled_nq],
+            quad_g0_valid: false,
+            quad_atol,
             cont: std::array::from_fn(|_| vec![0.0; n]),
             cont_valid: false,
             cont_t: t0,
@@ -512,6 +539,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
         self.y.copy_from_slice(&self.y_prev);
         self.f0.copy_from_slice(&self.f_prev);
         self.quad.copy_from_slice(&self.quad_prev);
+        self.quad_g0_valid = false;
         self.jac_current = false;
         self.can_rewind = false;
         self.update_scal();
@@ -535,6 +563,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             })?;
         self.cont_valid = false;
         self.can_rewind = false;
+        self.quad_g0_valid = false;
         self.jac_current = false;
         self.recompute_jac = true;
         // A new initial-value problem: its own starting step (the step
@@ -825,11 +854,56 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             }
             self.scratch = f;
         }
+        if !self.quad_atol.is_empty() {
+            err = err.max(self.quadrature_error(h));
+        }
         if err.is_finite() {
             err
         } else {
             f64::MAX
         }
+    }
+
+    /// The quadratures' scaled error (RMS), when they are under control.
+    /// Their integrands `g` do not depend on the quadratures, so RADAU5's
+    /// estimate `(gamma/h - J)^-1 (f0 + dd.z / h)` reduces, on those rows,
+    /// to `(h / gamma) (g0 + dd.zq / h)`, with the stage increments
+    /// `zq_k = h sum_m a_km g_m` (the coupling through `dg/dy` is left out,
+    /// as CVODES leaves it out of its quadrature error test). The stage
+    /// integrands are kept for [`Self::accept`].
+    fn quadrature_error(&mut self, h: f64) -> f64 {
+        let tab = self.tab.clone();
+        if !self.quad_g0_valid {
+            self.sys.quadrature(self.t, &self.y, &mut self.quad_g0);
+            self.quad_g0_valid = true;
+        }
+        for k in 0..3 {
+            for i in 0..self.n {
+                self.scratch[i] = self.y[i] + self.z[k][i];
+            }
+            self.sys.quadrature(
+                self.t + tab.c[k] * h,
+                &self.scratch,
+                &mut self.quad_stage[k],
+            );
+        }
+        let mut sum = 0.0;
+        for j in 0..self.quad_atol.len() {
+            let g = [
+                self.quad_stage[0][j],
+                self.quad_stage[1][j],
+                self.quad_stage[2][j],
+            ];
+            let dd_zq: f64 = (0..3)
+                .map(|k| {
+                    tab.dd[k] * h * (tab.a[k][0] * g[0] + tab.a[k][1] * g[1] + tab.a[k][2] * g[2])
+                })
+                .sum();
+            let e = (h / tab.gamma) * (self.quad_g0[j] + dd_zq / h);
+            let scal = self.quad_atol[j] + self.rtol * self.quad[j].abs();
+            sum += (e / scal).powi(2);
+        }
+        (sum / self.quad_atol.len() as f64).sqrt()
     }
 
     /// Phase 6a: the next step size from the error (order-4 estimate), with
@@ -905,7 +979,19 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
         self.quad_prev.copy_from_slice(&self.quad);
         self.can_rewind = true;
 
-        if !self.quad.is_empty() {
+        if !self.quad_atol.is_empty() {
+            // Under error control the stage integrands are already known
+            // (the same values the branch below computes).
+            for k in 0..3 {
+                for (q, g) in self.quad.iter_mut().zip(&self.quad_stage[k]) {
+                    *q += h * tab.a[2][k] * g;
+                }
+            }
+            // The last stage is the end of the step: the next step's g0.
+            let [_, _, end] = &self.quad_stage;
+            self.quad_g0.copy_from_slice(end);
+            self.quad_g0_valid = true;
+        } else if !self.quad.is_empty() {
             // Radau weights b_k = a_3k: the same formula as for y, so the
             // quadratures are of order 5 too.
             for k in 0..3 {
