@@ -407,8 +407,7 @@ fn force_velocity_fit_recovers_the_fibre_at_vanishing_mass() {
 /// Under length control the works are under error control, so the work
 /// per cycle follows rtol: at N = 64, one cycle of the cyclic protocol,
 /// rtol 1e-8 and 1e-9 agree with rtol 1e-11 to within 2 rtol (measured
-/// 0.4 and 0.8 rtol; with the works riding along uncontrolled, 5.4 and
-/// 7.2 rtol).
+/// 0.17 and 0.46 rtol; with the works riding along, 2.4 and 11.4 rtol).
 #[test]
 fn the_work_per_cycle_follows_rtol() {
     let base =
@@ -429,11 +428,11 @@ fn the_work_per_cycle_follows_rtol() {
 }
 
 /// Rise times are located on the dense output and then polished on the
-/// state landed on, so they are as accurate as the state: at rtol 1e-8
-/// within 1e-8 (relative) of rtol 1e-12 (measured 1e-9 and 4e-9 for the
-/// 50 % and 90 % times; from the dense output alone 2e-8 and 6.5e-8).
+/// state landed on: at rtol 1e-9 within 3e-9 (relative) of rtol 1e-12
+/// (measured 1e-9 and 1.4e-10 for the 50 % and 90 % times; from the dense
+/// output alone 1.2e-9 and 6.4e-9).
 #[test]
-fn rise_times_are_as_accurate_as_the_state() {
+fn rise_times_are_polished_on_the_landed_state() {
     let base = "fibre = \"fast\"\nmasses = 16\nprotocol = \"isometric\"\ntendon-slack = 1\n\
                 excitation = \"step\"\nexcitation-max = 1\nt-end = 0.3\n";
     let at = |rtol: f64| {
@@ -443,13 +442,13 @@ fn rise_times_are_as_accurate_as_the_state() {
         );
         *isometric(&o)
     };
-    let (coarse, fine) = (at(1e-8), at(1e-12));
+    let (coarse, fine) = (at(1e-9), at(1e-12));
     for (a, b) in [
         (coarse.force_rise_time_50_s, fine.force_rise_time_50_s),
         (coarse.force_rise_time_90_s, fine.force_rise_time_90_s),
     ] {
         let err = (a.unwrap() / b.unwrap() - 1.0).abs();
         println!("rise time off by {err:.2e}");
-        assert!(err < 1e-8, "{err:e}");
+        assert!(err < 3e-9, "{err:e}");
     }
 }

@@ -3,9 +3,7 @@
 //! eps = 1e-6 at t = 2) and Hairer and Wanner (Robertson at t = 40), both
 //! confirmed here against scipy's Radau at rtol 1e-13.
 
-use massmuscle::solve::{
-    BandMatrix, Bandwidth, DomainError, JacobianPoint, OdeSystem, Radau5, RadauOptions,
-};
+use massmuscle::solve::{BandMatrix, Bandwidth, DomainError, OdeSystem, Radau5, RadauOptions};
 
 fn integrate<S: OdeSystem>(
     sys: &S,
@@ -14,21 +12,9 @@ fn integrate<S: OdeSystem>(
     rtol: f64,
     atol: Vec<f64>,
 ) -> (Vec<f64>, massmuscle::solve::SolverStats) {
-    integrate_with(sys, y0, t_end, rtol, atol, JacobianPoint::StepStart)
-}
-
-fn integrate_with<S: OdeSystem>(
-    sys: &S,
-    y0: &[f64],
-    t_end: f64,
-    rtol: f64,
-    atol: Vec<f64>,
-    jacobian_point: JacobianPoint,
-) -> (Vec<f64>, massmuscle::solve::SolverStats) {
     let opts = RadauOptions {
         rtol,
         atol,
-        jacobian_point,
         ..Default::default()
     };
     let mut ode = Radau5::new(sys, 0.0, y0, t_end, opts).unwrap();
@@ -64,35 +50,16 @@ impl OdeSystem for VanDerPol {
 
 #[test]
 fn van_der_pol_mu_1000_matches_reference() {
-    for point in [JacobianPoint::StepStart, JacobianPoint::Predicted] {
-        van_der_pol_converges(point);
-    }
-}
-
-/// Van der Pol's fast jumps are where a Jacobian at the predicted end of
-/// the step differs most from one at its start: both must converge.
-fn van_der_pol_converges(point: JacobianPoint) {
     let reference = [1.706167732170469, -0.8928097010248125];
     let mut previous_error = f64::INFINITY;
     for rtol in [1e-6, 1e-8, 1e-10] {
-        let (y, stats) = integrate_with(
-            &VanDerPol { eps: 1e-6 },
-            &[2.0, 0.0],
-            2.0,
-            rtol,
-            vec![rtol],
-            point,
-        );
+        let (y, stats) = integrate(&VanDerPol { eps: 1e-6 }, &[2.0, 0.0], 2.0, rtol, vec![rtol]);
         let err = (y[0] - reference[0])
             .abs()
             .max((y[1] - reference[1]).abs() / 1.0);
-        println!("vdp {point:?} rtol {rtol:e}: error {err:.2e}, {stats:?}");
+        println!("vdp rtol {rtol:e}: error {err:.2e}, {stats:?}");
         assert!(err < 300.0 * rtol, "rtol {rtol}: error {err}");
-        // Checked while the error is above 1e-9: at rtol 1e-10 both Jacobian
-        // points level off at 0.5-2e-10, well inside 300 rtol.
-        if previous_error > 1e-9 {
-            assert!(err < previous_error, "error must fall as rtol tightens");
-        }
+        assert!(err < previous_error, "error must fall as rtol tightens");
         previous_error = err;
         assert!(stats.steps < 20_000);
     }

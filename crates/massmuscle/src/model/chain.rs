@@ -127,13 +127,18 @@ pub const KINK_BAND_RELATIVE: f64 = 1e-4;
 /// same accuracy (`massmuscle-bench cases`, see bench/results).
 pub const NEWTON_ITERATIONS_AT_KINK: usize = 10;
 
-/// Newton iterations per step under length control (with the Jacobian at
-/// the predicted end of the step, `protocol::length::length_control_options`).
-/// With ten, most Newton failures of the isometric contraction with a
-/// tendon were still steps predicted to fall short after two iterations at
-/// rate 0.5, as segments came to rest and reversed (N = 16: 215 failures
-/// in 500 steps). Fifteen and the predicted Jacobian: 30 failures in 340
-/// steps, 32 % fewer instructions; the work loop 16 % fewer (callgrind).
+/// Newton iterations per step under length control
+/// (`protocol::length::length_control_options`). With ten, most Newton
+/// failures of the isometric contraction with a tendon were steps
+/// predicted to fall short after two iterations at the kink's rate 0.5, as
+/// segments came to rest and reversed; cutting `h` does not change that
+/// rate, so the cuts cascaded (N = 16: 215 failures in 500 steps). With
+/// fifteen: 30 in 342, 28 % fewer instructions; the work loop 13 % fewer
+/// (callgrind). A Jacobian at the predicted end of the step was measured
+/// too (a further 1-7 %) and dropped: a predicted state just outside the
+/// kink band gets a one-sided slope, an iterate on the other side then
+/// diverges at any step above the stiffest segment's time scale, and the
+/// isometric contraction at N = 256, rtol 1e-7, took 846 407 steps.
 pub const NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL: usize = 15;
 
 impl Chain {

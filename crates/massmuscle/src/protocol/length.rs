@@ -17,30 +17,31 @@ use crate::error::SimulationError;
 use crate::model::chain::{work, NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL};
 use crate::model::ends::{EndCondition, StrainPath, Tendon};
 use crate::model::Chain;
-use crate::solve::SolverStats;
-use crate::solve::{JacobianPoint, RadauOptions};
+use crate::solve::{RadauOptions, SolverStats};
 
 /// The solver options of a length-controlled run: those of a free
-/// contraction, with the Jacobian evaluated at the predicted end of each
-/// step and more Newton iterations. Under length control segments come to
-/// rest and reverse again and again, so steps straddle the Fv kink far more
-/// often than in a free contraction (which crosses it once per segment);
-/// see [`NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL`] for the measurements.
-/// Free contractions keep RADAU5's choices: there these two changes are
-/// neutral (-3 % to +1 % instructions), and the seed study's table is
-/// pinned bit for bit.
+/// contraction, with more Newton iterations. Under length control segments
+/// come to rest and reverse again and again, so steps straddle the Fv kink
+/// far more often than in a free contraction (which crosses it once per
+/// segment); see [`NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL`] for the
+/// measurements. Free contractions keep ten: there fifteen are neutral
+/// (+0.2 % instructions at N = 16, +3.3 % at N = 256), and the seed study's
+/// table is pinned bit for bit.
 ///
-/// The works and the metabolic energy (the quadratures, when energy
-/// accounting is on) are under error control, with `atol` in units of
-/// `F0 L0`: the work per cycle is a work loop's metric, and uncontrolled it
-/// was 20-100x less accurate than the state (a quadrature over stage values
-/// of the stiff velocities sees the stage order, 3).
+/// The works (the work loop's metric among them) are under error control,
+/// with `atol` in units of `F0 L0`: riding along, the work per cycle was
+/// up to 11x rtol off (N = 64, one cycle, rtol 1e-9), under control within
+/// 0.5 rtol. The metabolic energy rides along: its rate is clipped at zero
+/// strain rate, and under control every step across a segment's return to
+/// rest failed its test (the isometric contraction with a tendon at
+/// N = 256 crawled).
 pub fn length_control_options(chain: &Chain, plan: &SimulationPlan) -> RadauOptions {
-    let work_scale = chain.f0 * chain.l0 * chain.segments() as f64;
+    let mut quadrature_atol =
+        vec![plan.solver.atol * chain.f0 * chain.l0 * chain.segments() as f64; work::TOTAL];
+    quadrature_atol[work::METABOLIC] = f64::INFINITY;
     RadauOptions {
         max_newton_iterations: NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL,
-        jacobian_point: JacobianPoint::Predicted,
-        quadrature_atol: Some(vec![plan.solver.atol * work_scale]),
+        quadrature_atol: Some(quadrature_atol),
         ..solver_options(chain, &plan.solver, plan.muscle.fibre.epsdot0)
     }
 }
@@ -199,9 +200,9 @@ fn rise_times(
 /// (the collocation polynomial, accurate to about the internal tolerance)
 /// and then lands there with a step, whose end is as accurate as any step
 /// end: `F_end` there misses the level by the dense output's error, and
-/// `dF_end/dt` (analytic) turns that miss into a time correction. Rise
-/// times at rtol 1e-8 then agree with rtol 1e-12 to the state's accuracy,
-/// not the dense output's (tests/protocols.rs).
+/// `dF_end/dt` (analytic) turns that miss into a time correction (at
+/// rtol 1e-9, N = 16: 1e-9 and 1.4e-10 relative from rtol 1e-12 for the
+/// 50 % and 90 % times, against 1.2e-9 and 6.4e-9 unpolished).
 fn polished_crossing(chain: &Chain, t: f64, y: &[f64], level: f64) -> f64 {
     let miss = chain.end_force(t, y) - level;
     match chain.end_force_rate(t, y) {

@@ -14,7 +14,7 @@ pub mod radau5;
 pub use banded::{BandLu, BandMatrix};
 pub use cancel::Cancel;
 pub use newton::LinearAlgebra;
-pub use radau5::{JacobianPoint, Radau5, RadauOptions, SolverStats};
+pub use radau5::{Radau5, RadauOptions, SolverStats};
 
 /// A right-hand side evaluated outside its domain (for the muscle: a
 /// segment of zero or negative length). The integrator answers by cutting

@@ -47,15 +47,15 @@ pub struct RadauOptions {
     pub step_ratio_bounds: (f64, f64),
     /// Use Gustafsson's predictive controller (RADAU5's default).
     pub predictive_controller: bool,
-    /// Where a fresh Jacobian is evaluated: at the start of the step
-    /// (RADAU5) or at the predicted end of it.
-    pub jacobian_point: JacobianPoint,
-    /// Absolute tolerances of the quadratures (length 1: the same for all)
-    /// to put them under error control, as CVODES's `CVodeSetQuadErrCon`
-    /// does; `None` (the default): they ride along. Under control, a step
-    /// is accepted only when the quadratures' own error estimate (the
-    /// RADAU5 estimate of a component the state does not feed back on)
-    /// passes as well, so a metric that is a quadrature follows `rtol`.
+    /// Absolute tolerances of the quadratures (length 1: the same for all;
+    /// an infinite entry leaves that quadrature out) to put them under
+    /// error control, as CVODES's `CVodeSetQuadErrCon` does; `None` (the
+    /// default): they ride along. Under control, a step is accepted only
+    /// when the quadratures' own error estimate (the RADAU5 estimate of a
+    /// component the state does not feed back on) passes as well, so a
+    /// metric that is a quadrature follows `rtol`. Control only smooth
+    /// integrands: one with a kink (a rate clipped at zero) makes every
+    /// step across the kink fail the test.
     pub quadrature_atol: Option<Vec<f64>>,
     /// Layout of the Newton systems: the second-order reduction when the
     /// system declares it (default), the plain band, or dense.
@@ -79,27 +79,11 @@ impl Default for RadauOptions {
             keep_step_ratio: (1.0, 1.2),
             step_ratio_bounds: (0.2, 8.0),
             predictive_controller: true,
-            jacobian_point: JacobianPoint::StepStart,
             quadrature_atol: None,
             linear_algebra: LinearAlgebra::Auto,
             cancel: None,
         }
     }
-}
-
-/// Where [`Radau5`] evaluates a fresh Jacobian.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum JacobianPoint {
-    /// At `(t, y)`, the start of the step (RADAU5).
-    #[default]
-    StepStart,
-    /// At `(t + h, y + z3)`, the end of the step as extrapolated from the
-    /// last collocation polynomial (as BDF codes evaluate J at their
-    /// predictor); at the start when there is no polynomial yet or the
-    /// prediction lies outside the right-hand side's domain. A state that
-    /// is about to cross a kink of the right-hand side is then linearised
-    /// on the side it goes to.
-    Predicted,
 }
 
 /// Counters a numerical analyst asks for.
@@ -307,6 +291,8 @@ pub struct Radau5<'s, S: OdeSystem + ?Sized> {
     quad_g0: Vec<f64>,
     quad_g0_valid: bool,
     quad_atol: Vec<f64>,
+    /// How many of them are controlled (finite `quad_atol`).
+    quad_controlled: usize,
 
     cont: [Vec<f64>; 4],
     cont_valid: bool,
@@ -369,11 +355,19 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
         // Mapped like the state's: rtol' * atol / rtol.
         let quad_atol: Vec<f64> = match &opts.quadrature_atol {
             Some(a) if nq > 0 => (0..nq)
-                .map(|j| rtol * if a.len() == 1 { a[0] } else { a[j] } / opts.rtol)
+                .map(|j| {
+                    let a = if a.len() == 1 {
+                        a[0]
+                    } else {
+                        a.get(j).copied().unwrap_or(f64::INFINITY)
+                    };
+                    rtol * a / opts.rtol
+                })
                 .collect(),
             _ => Vec::new(),
         };
         let controlled_nq = quad_atol.len();
+        let quad_controlled = quad_atol.iter().filter(|a| a.is_finite()).count().max(1);
         let scal: Vec<f64> = (0..n).map(|i| atol[i] + rtol * y0[i].abs()).collect();
         let mut me = Self {
             sys,
@@ -409,6 +403,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             quad_g0: vec![0.0; controlled_nq],
             quad_g0_valid: false,
             quad_atol,
+            quad_controlled,
             cont: std::array::from_fn(|_| vec![0.0; n]),
             cont_valid: false,
             cont_t: t0,
@@ -615,15 +610,13 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
                 });
             }
             let (h, last) = self.choose_step_size()?;
-            // Starting values first: a Jacobian at the predicted end of the
-            // step needs them (the two phases are otherwise independent).
-            self.starting_values(h);
             if !self.prepare_newton_matrices(h)? {
                 // Singular iteration matrix: halve the step and retry.
                 self.h *= 0.5;
                 self.rejected_last = true;
                 continue;
             }
+            self.starting_values(h);
             let newton = self.solve_collocation(h);
             if !newton.converged {
                 self.stats.rejected_steps += 1;
@@ -670,21 +663,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
     /// when a matrix is singular.
     fn prepare_newton_matrices(&mut self, h: f64) -> Result<bool, SolverError> {
         if self.recompute_jac && !self.jac_current {
-            let mut evaluated = None;
-            if self.opts.jacobian_point == JacobianPoint::Predicted && self.cont_valid {
-                for i in 0..self.n {
-                    self.scratch2[i] = self.y[i] + self.z[2][i];
-                }
-                evaluated = self
-                    .newton
-                    .evaluate(self.sys, self.t + h, &self.scratch2)
-                    .ok();
-            }
-            let evaluated = match evaluated {
-                Some(()) => Ok(()),
-                None => self.newton.evaluate(self.sys, self.t, &self.y),
-            };
-            if let Err(e) = evaluated {
+            if let Err(e) = self.newton.evaluate(self.sys, self.t, &self.y) {
                 return Err(SolverError::StepSizeTooSmall {
                     t: self.t,
                     h,
@@ -889,6 +868,9 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
         }
         let mut sum = 0.0;
         for j in 0..self.quad_atol.len() {
+            if self.quad_atol[j].is_infinite() {
+                continue;
+            }
             let g = [
                 self.quad_stage[0][j],
                 self.quad_stage[1][j],
@@ -903,7 +885,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             let scal = self.quad_atol[j] + self.rtol * self.quad[j].abs();
             sum += (e / scal).powi(2);
         }
-        (sum / self.quad_atol.len() as f64).sqrt()
+        (sum / self.quad_controlled as f64).sqrt()
     }
 
     /// Phase 6a: the next step size from the error (order-4 estimate), with
