@@ -53,9 +53,11 @@ pub struct RadauOptions {
     /// default): they ride along. Under control, a step is accepted only
     /// when the quadratures' own error estimate (the RADAU5 estimate of a
     /// component the state does not feed back on) passes as well, so a
-    /// metric that is a quadrature follows `rtol`. Control only smooth
-    /// integrands: one with a kink (a rate clipped at zero) makes every
-    /// step across the kink fail the test.
+    /// metric that is a quadrature follows `rtol`. Mind kinks: each step
+    /// across a kink of a controlled integrand tends to fail the test, so
+    /// an integrand with kinks everywhere (a rate clipped at zero in every
+    /// segment, met all the time near rest) makes the steps crawl, while a
+    /// few kinks (one segment's) cost a few rejections.
     pub quadrature_atol: Option<Vec<f64>>,
     /// Layout of the Newton systems: the second-order reduction when the
     /// system declares it (default), the plain band, or dense.
@@ -353,16 +355,15 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             .map_err(SolverError::InitialState)?;
         let nq = sys.quadrature_dim();
         // Mapped like the state's: rtol' * atol / rtol.
+        if let Some(a) = &opts.quadrature_atol {
+            assert!(
+                a.len() == 1 || a.len() == nq,
+                "quadrature_atol must have length 1 or quadrature_dim"
+            );
+        }
         let quad_atol: Vec<f64> = match &opts.quadrature_atol {
             Some(a) if nq > 0 => (0..nq)
-                .map(|j| {
-                    let a = if a.len() == 1 {
-                        a[0]
-                    } else {
-                        a.get(j).copied().unwrap_or(f64::INFINITY)
-                    };
-                    rtol * a / opts.rtol
-                })
+                .map(|j| rtol * if a.len() == 1 { a[0] } else { a[j] } / opts.rtol)
                 .collect(),
             _ => Vec::new(),
         };
@@ -834,7 +835,13 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             self.scratch = f;
         }
         if !self.quad_atol.is_empty() {
-            err = err.max(self.quadrature_error(h));
+            // A NaN integrand must fail the test, not slip past `max`.
+            let quad = self.quadrature_error(h);
+            err = if quad.is_nan() {
+                f64::MAX
+            } else {
+                err.max(quad)
+            };
         }
         if err.is_finite() {
             err
