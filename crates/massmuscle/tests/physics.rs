@@ -236,10 +236,12 @@ fn simulation_two_auto_puts_the_peak_at_optimal_length() {
         let o = simulate(&p, false).unwrap();
         assert_eq!(o.status(), Status::Ok);
         // Without a trajectory the answer is looked up among the search's
-        // runs; with one it is run again: the same bits either way.
+        // runs; with one it is run again: the same bits and the same
+        // solver counts either way.
         let recorded = simulate(&p, true).unwrap();
         assert_eq!(peak(&recorded), peak(&o));
-        assert!(recorded.integrations == o.integrations + 1);
+        assert_eq!(recorded.integrations, o.integrations);
+        assert_eq!(recorded.stats, o.stats);
         let eps = peak(&o).prestretch.unwrap();
         assert!(eps > 0.0 && eps <= 0.5);
         assert!(

@@ -29,6 +29,8 @@ struct Search<'a> {
     /// last iterate or the best point), so the final run is looked up, not
     /// repeated (the same bits: a run is deterministic).
     runs: Option<Vec<(f64, Contraction)>>,
+    /// The initial strains run so far.
+    strains: Vec<f64>,
 }
 
 impl Search<'_> {
@@ -37,6 +39,7 @@ impl Search<'_> {
         let c = contraction_from_strain(self.plan, strain, false)?;
         self.stats.accumulate(&c.stats);
         self.integrations += 1;
+        self.strains.push(strain);
         let r = (c.peak.interior && c.peak.velocity < 0.0)
             .then(|| c.peak.length / self.plan.muscle.optimal_length - 1.0);
         if let Some(runs) = &mut self.runs {
@@ -51,7 +54,10 @@ impl Search<'_> {
     }
 
     /// The contraction from `strain`, recorded if `record`: looked up among
-    /// the runs of the search when it holds one, else run.
+    /// the runs of the search when it holds one, else run. A run repeated
+    /// only to record its trajectory is not counted again, so the solver
+    /// counts describe the search and are the same with or without a
+    /// trajectory (the CLI's `--json` and Python's `simulate` agree).
     fn contraction(&mut self, strain: f64, record: bool) -> Result<Contraction, SimulationError> {
         let found = self.runs.as_mut().and_then(|runs| {
             runs.iter()
@@ -62,8 +68,10 @@ impl Search<'_> {
             return Ok(c);
         }
         let c = contraction_from_strain(self.plan, strain, record)?;
-        self.stats.accumulate(&c.stats);
-        self.integrations += 1;
+        if !self.strains.contains(&strain) {
+            self.stats.accumulate(&c.stats);
+            self.integrations += 1;
+        }
         Ok(c)
     }
 }
@@ -76,6 +84,7 @@ pub fn auto_prestretch(plan: &SimulationPlan, record: bool) -> Result<Outcome, S
         integrations: 0,
         best: None,
         runs: (!record).then(Vec::new),
+        strains: Vec::new(),
     };
     let mut prev = (0.0, search.residual(0.0)?);
     let steps = (PRESTRETCH_MAX / SCAN_STEP).round() as usize;
