@@ -148,28 +148,12 @@ pub fn run(
         let ls = sun::SUNLinSol_Band(y, a, ctx);
         let result = (|| -> Result<CvodeRun, String> {
             check(sun::CVodeInit(mem, Some(rhs), 0.0, y), "CVodeInit")?;
-            check(
-                sun::CVodeSVtolerances(mem, rtol, abstol),
-                "CVodeSVtolerances",
-            )?;
-            check(
-                sun::CVodeSetUserData(mem, &*ud as *const UserData as *mut c_void),
-                "CVodeSetUserData",
-            )?;
-            check(
-                sun::CVodeSetLinearSolver(mem, ls, a),
-                "CVodeSetLinearSolver",
-            )?;
-            if analytic_jacobian {
-                check(sun::CVodeSetJacFn(mem, Some(jacobian)), "CVodeSetJacFn")?;
-            }
-            check(
-                sun::CVodeSetMaxNumSteps(mem, 50_000_000),
-                "CVodeSetMaxNumSteps",
-            )?;
-            check(
-                sun::CVodeSetMaxNonlinIters(mem, MAX_NONLINEAR_ITERATIONS),
-                "CVodeSetMaxNonlinIters",
+            configure(
+                mem,
+                (rtol, abstol),
+                &*ud as *const UserData as *mut c_void,
+                (ls, a),
+                analytic_jacobian.then_some(jacobian),
             )?;
             check(sun::CVodeSetStopTime(mem, t_end), "CVodeSetStopTime")?;
             let roots = if first_root_ends { 2 } else { 1 };
@@ -260,8 +244,45 @@ unsafe fn counters(mem: *mut c_void) -> Counters {
     }
 }
 
+/// The settings both harness runs share, after `CVodeInit`: tolerances,
+/// user data, the banded linear solver, the analytic Jacobian (`None`:
+/// CVODE's difference quotients), the step and Newton limits.
+///
+/// # Safety
+/// `mem`, `ls`, `a` and `abstol` are live SUNDIALS objects of one context;
+/// `user_data` outlives the integration.
+unsafe fn configure(
+    mem: *mut c_void,
+    (rtol, abstol): (f64, sun::N_Vector),
+    user_data: *mut c_void,
+    (ls, a): (sun::SUNLinearSolver, sun::SUNMatrix),
+    jacobian: sun::CVLsJacFn,
+) -> Result<(), String> {
+    check(
+        sun::CVodeSVtolerances(mem, rtol, abstol),
+        "CVodeSVtolerances",
+    )?;
+    check(sun::CVodeSetUserData(mem, user_data), "CVodeSetUserData")?;
+    check(
+        sun::CVodeSetLinearSolver(mem, ls, a),
+        "CVodeSetLinearSolver",
+    )?;
+    if jacobian.is_some() {
+        check(sun::CVodeSetJacFn(mem, jacobian), "CVodeSetJacFn")?;
+    }
+    check(
+        sun::CVodeSetMaxNumSteps(mem, 50_000_000),
+        "CVodeSetMaxNumSteps",
+    )?;
+    check(
+        sun::CVodeSetMaxNonlinIters(mem, MAX_NONLINEAR_ITERATIONS),
+        "CVodeSetMaxNonlinIters",
+    )
+}
+
 impl Counters {
-    fn add(&mut self, o: Counters) {
+    /// Adds another run's counters.
+    pub fn add(&mut self, o: Counters) {
         self.steps += o.steps;
         self.rhs_evals += o.rhs_evals;
         self.jacobian_evals += o.jacobian_evals;
@@ -435,31 +456,12 @@ pub fn run_piecewise(
                 )?;
                 check(sun::CVodeSetQuadErrCon(mem, 1), "CVodeSetQuadErrCon")?;
             }
-            check(
-                sun::CVodeSVtolerances(mem, rtol, abstol),
-                "CVodeSVtolerances",
-            )?;
-            check(
-                sun::CVodeSetUserData(mem, &*ud as *const PieceData as *mut c_void),
-                "CVodeSetUserData",
-            )?;
-            check(
-                sun::CVodeSetLinearSolver(mem, ls, a),
-                "CVodeSetLinearSolver",
-            )?;
-            if analytic_jacobian {
-                check(
-                    sun::CVodeSetJacFn(mem, Some(piece_jacobian)),
-                    "CVodeSetJacFn",
-                )?;
-            }
-            check(
-                sun::CVodeSetMaxNumSteps(mem, 50_000_000),
-                "CVodeSetMaxNumSteps",
-            )?;
-            check(
-                sun::CVodeSetMaxNonlinIters(mem, MAX_NONLINEAR_ITERATIONS),
-                "CVodeSetMaxNonlinIters",
+            configure(
+                mem,
+                (rtol, abstol),
+                &*ud as *const PieceData as *mut c_void,
+                (ls, a),
+                analytic_jacobian.then_some(piece_jacobian),
             )?;
             let roots = levels.len().max(1);
             check(

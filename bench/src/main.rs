@@ -440,13 +440,7 @@ fn run_protocol_cvode(p: &SimulationPlan, analytic: bool) -> Result<ProtocolSamp
         let rise = r.force_max - f_start;
         let levels = [f_start + 0.5 * rise, f_start + 0.9 * rise];
         let r2 = cvode::run_piecewise(&chain, &y0, t_end, &[], &levels, rtol, &atol, qa, analytic)?;
-        let s2 = r2.stats;
-        stats.steps += s2.steps;
-        stats.rhs_evals += s2.rhs_evals;
-        stats.jacobian_evals += s2.jacobian_evals;
-        stats.lu_decompositions += s2.lu_decompositions;
-        stats.newton_failures += s2.newton_failures;
-        stats.error_test_failures += s2.error_test_failures;
+        stats.add(r2.stats);
         vec![
             r.force_max,
             r2.level_times[0].unwrap_or(f64::NAN),
