@@ -24,13 +24,13 @@ struct Search<'a> {
     integrations: usize,
     /// Best interior result so far: (|residual|, strain).
     best: Option<(f64, f64)>,
-    /// Every contraction run so far, by initial strain, when no trajectory
-    /// is wanted: the answer is always one of them (a scan point, Brent's
-    /// last iterate or the best point), so the final run is looked up, not
-    /// repeated (the same bits: a run is deterministic).
-    runs: Option<Vec<(f64, Contraction)>>,
-    /// The initial strains run so far.
-    strains: Vec<f64>,
+    /// Every contraction run so far, by initial strain, kept (`Some`) when
+    /// no trajectory is wanted: the answer is always one of them (a scan
+    /// point, Brent's last iterate or the best point), so the final run is
+    /// looked up, not repeated (the same bits: a run is deterministic).
+    runs: Vec<(f64, Option<Contraction>)>,
+    /// Whether the answer must carry its trajectory.
+    record: bool,
 }
 
 impl Search<'_> {
@@ -39,12 +39,9 @@ impl Search<'_> {
         let c = contraction_from_strain(self.plan, strain, false)?;
         self.stats.accumulate(&c.stats);
         self.integrations += 1;
-        self.strains.push(strain);
         let r = (c.peak.interior && c.peak.velocity < 0.0)
             .then(|| c.peak.length / self.plan.muscle.optimal_length - 1.0);
-        if let Some(runs) = &mut self.runs {
-            runs.push((strain, c));
-        }
+        self.runs.push((strain, (!self.record).then_some(c)));
         if let Some(r) = r {
             if self.best.is_none_or(|(b, _)| r.abs() < b) {
                 self.best = Some((r.abs(), strain));
@@ -53,22 +50,19 @@ impl Search<'_> {
         Ok(r)
     }
 
-    /// The contraction from `strain`, recorded if `record`: looked up among
-    /// the runs of the search when it holds one, else run. A run repeated
-    /// only to record its trajectory is not counted again, so the solver
-    /// counts describe the search and are the same with or without a
+    /// The answer's contraction from `strain`: looked up among the runs of
+    /// the search when it kept one, else run (recorded if wanted). A run
+    /// repeated only to record its trajectory is not counted again, so the
+    /// solver counts describe the search and are the same with or without a
     /// trajectory (the CLI's `--json` and Python's `simulate` agree).
-    fn contraction(&mut self, strain: f64, record: bool) -> Result<Contraction, SimulationError> {
-        let found = self.runs.as_mut().and_then(|runs| {
-            runs.iter()
-                .position(|(e, _)| *e == strain)
-                .map(|k| runs.swap_remove(k).1)
-        });
-        if let Some(c) = found {
+    fn contraction(&mut self, strain: f64) -> Result<Contraction, SimulationError> {
+        let earlier = self.runs.iter_mut().find(|(e, _)| *e == strain);
+        let searched = earlier.is_some();
+        if let Some(c) = earlier.and_then(|(_, c)| c.take()) {
             return Ok(c);
         }
-        let c = contraction_from_strain(self.plan, strain, record)?;
-        if !self.strains.contains(&strain) {
+        let c = contraction_from_strain(self.plan, strain, self.record)?;
+        if !searched {
             self.stats.accumulate(&c.stats);
             self.integrations += 1;
         }
@@ -83,8 +77,8 @@ pub fn auto_prestretch(plan: &SimulationPlan, record: bool) -> Result<Outcome, S
         stats: SolverStats::default(),
         integrations: 0,
         best: None,
-        runs: (!record).then(Vec::new),
-        strains: Vec::new(),
+        runs: Vec::new(),
+        record,
     };
     let mut prev = (0.0, search.residual(0.0)?);
     let steps = (PRESTRETCH_MAX / SCAN_STEP).round() as usize;
@@ -133,7 +127,7 @@ pub fn auto_prestretch(plan: &SimulationPlan, record: bool) -> Result<Outcome, S
             false,
         ),
     };
-    let c = search.contraction(strain, record)?;
+    let c = search.contraction(strain)?;
     let mut outcome = Outcome::from_contraction(plan, c, Some(strain));
     if let (false, Metrics::Shortening(m)) = (reachable, &mut outcome.metrics) {
         m.status = Status::Unreachable;

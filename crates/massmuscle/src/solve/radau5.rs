@@ -293,8 +293,6 @@ pub struct Radau5<'s, S: OdeSystem + ?Sized> {
     quad_g0: Vec<f64>,
     quad_g0_valid: bool,
     quad_atol: Vec<f64>,
-    /// How many of them are controlled (finite `quad_atol`).
-    quad_controlled: usize,
 
     cont: [Vec<f64>; 4],
     cont_valid: bool,
@@ -368,7 +366,6 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             _ => Vec::new(),
         };
         let controlled_nq = quad_atol.len();
-        let quad_controlled = quad_atol.iter().filter(|a| a.is_finite()).count().max(1);
         let scal: Vec<f64> = (0..n).map(|i| atol[i] + rtol * y0[i].abs()).collect();
         let mut me = Self {
             sys,
@@ -404,7 +401,6 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             quad_g0: vec![0.0; controlled_nq],
             quad_g0_valid: false,
             quad_atol,
-            quad_controlled,
             cont: std::array::from_fn(|_| vec![0.0; n]),
             cont_valid: false,
             cont_t: t0,
@@ -873,11 +869,12 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
                 &mut self.quad_stage[k],
             );
         }
-        let mut sum = 0.0;
+        let (mut sum, mut controlled) = (0.0, 0usize);
         for j in 0..self.quad_atol.len() {
             if self.quad_atol[j].is_infinite() {
                 continue;
             }
+            controlled += 1;
             let g = [
                 self.quad_stage[0][j],
                 self.quad_stage[1][j],
@@ -892,7 +889,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             let scal = self.quad_atol[j] + self.rtol * self.quad[j].abs();
             sum += (e / scal).powi(2);
         }
-        (sum / self.quad_controlled as f64).sqrt()
+        (sum / controlled.max(1) as f64).sqrt()
     }
 
     /// Phase 6a: the next step size from the error (order-4 estimate), with
