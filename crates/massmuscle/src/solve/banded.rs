@@ -125,6 +125,14 @@ impl<T: Scalar> BandMatrix<T> {
         self.data[k] = self.data[k] + value;
     }
 
+    /// The stored band of row `i`: columns `i - lower ..= i + upper`
+    /// (entries outside the matrix are zero).
+    #[inline]
+    pub fn band_row(&self, i: usize) -> &[T] {
+        let w = self.lower + self.upper + 1;
+        &self.data[i * w..(i + 1) * w]
+    }
+
     /// Sets every entry to zero.
     pub fn fill_zero(&mut self) {
         self.data.iter_mut().for_each(|x| *x = T::zero());
@@ -237,6 +245,15 @@ impl<T: Scalar> BandLu<T> {
     }
 
     fn factor(&mut self) -> Result<(), SingularMatrix> {
+        if (self.lower, self.upper_u) == (1, 2) {
+            self.factor_tridiagonal()
+        } else {
+            self.factor_general()
+        }
+    }
+
+    /// The general banded elimination (LAPACK's `gbtf2` order).
+    fn factor_general(&mut self) -> Result<(), SingularMatrix> {
         let (n, kl, w) = (self.n, self.lower, self.width);
         let one = T::from_real(1.0);
         for k in 0..n {
@@ -282,8 +299,17 @@ impl<T: Scalar> BandLu<T> {
 
     /// Solves `A x = b` in place, `A` being the last matrix factorised.
     pub fn solve(&self, b: &mut [T]) {
+        assert_eq!(b.len(), self.n, "right-hand side has the wrong length");
+        if (self.lower, self.upper_u) == (1, 2) {
+            self.solve_tridiagonal(b)
+        } else {
+            self.solve_general(b)
+        }
+    }
+
+    /// The general banded forward and back substitution.
+    fn solve_general(&self, b: &mut [T]) {
         let (n, kl, w) = (self.n, self.lower, self.width);
-        assert_eq!(b.len(), n, "right-hand side has the wrong length");
         // Forward: the row interchanges and multipliers in elimination order.
         for k in 0..n {
             let p = self.pivots[k];
@@ -306,6 +332,105 @@ impl<T: Scalar> BandLu<T> {
                 acc = acc - *u * *x;
             }
             b[k] = acc * self.inv_pivot[k];
+        }
+    }
+
+    /// Factorises the tridiagonal matrix whose row `i` is
+    /// `row(i) = [A(i, i-1), A(i, i), A(i, i+1)]` (the entries outside the
+    /// matrix, of the first and last rows, are ignored): the same factors
+    /// as [`BandLu::factor_with`], without its general fill.
+    ///
+    /// # Panics
+    /// If the workspace is not tridiagonal of order 3 or more.
+    pub fn factor_tridiagonal_rows(
+        &mut self,
+        row: impl Fn(usize) -> [T; 3],
+    ) -> Result<(), SingularMatrix> {
+        assert!(
+            (self.lower, self.upper_u) == (1, 2),
+            "not a tridiagonal workspace"
+        );
+        let n = self.n;
+        let zero = T::zero();
+        for (i, slots) in self.data.chunks_exact_mut(4).enumerate() {
+            let [sub, diagonal, sup] = row(i);
+            slots[0] = if i > 0 { sub } else { zero };
+            slots[1] = diagonal;
+            slots[2] = if i + 1 < n { sup } else { zero };
+            // Room for the fill-in of pivoting.
+            slots[3] = zero;
+        }
+        self.factor_tridiagonal()
+    }
+
+    /// [`BandLu::factor`] for a tridiagonal matrix (rows 4 wide: the
+    /// subdiagonal, the diagonal, two upper diagonals): the general loops'
+    /// operations in their order, so the same factors, bit for bit.
+    fn factor_tridiagonal(&mut self) -> Result<(), SingularMatrix> {
+        let n = self.n;
+        debug_assert!(n >= 3 && self.width == 4);
+        let one = T::from_real(1.0);
+        let d = &mut self.data[..4 * n];
+        for k in 0..n {
+            // Row k's diagonal is at 4k + 1; row k + 1's entry in column k
+            // (its subdiagonal) at 4k + 4.
+            let below = k + 1 < n;
+            let mut best = d[4 * k + 1].magnitude();
+            let mut p = k;
+            if below && d[4 * k + 4].magnitude() > best {
+                best = d[4 * k + 4].magnitude();
+                p = k + 1;
+            }
+            self.pivots[k] = p;
+            if best == 0.0 || !best.is_finite() {
+                return Err(SingularMatrix { column: k });
+            }
+            // Columns k + 1 ..= k + len right of the diagonal.
+            let len = (k + 2).min(n - 1) - k;
+            if p != k {
+                for j in 0..=len {
+                    d.swap(4 * k + 1 + j, 4 * k + 4 + j);
+                }
+            }
+            let inv = one / d[4 * k + 1];
+            self.inv_pivot[k] = inv;
+            if below {
+                let l = d[4 * k + 4] * inv;
+                d[4 * k + 4] = l;
+                for j in 1..=len {
+                    d[4 * k + 4 + j] = d[4 * k + 4 + j] - l * d[4 * k + 1 + j];
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// [`BandLu::solve`] for a tridiagonal matrix (`U` has two upper
+    /// diagonals after pivoting, rows 4 wide): the second-order chain's
+    /// Newton systems. The same operations in the same order as the
+    /// general loops, so the same bits, but with fixed lengths and without
+    /// bounds checks in the loops (callgrind: about half the instructions).
+    fn solve_tridiagonal(&self, b: &mut [T]) {
+        let n = self.n;
+        debug_assert!(n >= 3 && self.width == 4);
+        let rows = &self.data[..4 * n];
+        let (pivots, inv) = (&self.pivots[..n], &self.inv_pivot[..n]);
+        // Forward: the last row has nothing below it (and pivots on itself).
+        for k in 0..n - 1 {
+            if pivots[k] != k {
+                b.swap(k, k + 1);
+            }
+            let bk = b[k];
+            b[k + 1] = b[k + 1] - rows[4 * (k + 1)] * bk;
+        }
+        // Backward: rows n - 1 and n - 2 have fewer than two entries right
+        // of the diagonal.
+        b[n - 1] = b[n - 1] * inv[n - 1];
+        b[n - 2] = (b[n - 2] - rows[4 * (n - 2) + 2] * b[n - 1]) * inv[n - 2];
+        for k in (0..n - 2).rev() {
+            let row = &rows[4 * k..4 * k + 4];
+            let acc = b[k] - row[2] * b[k + 1];
+            b[k] = (acc - row[3] * b[k + 2]) * inv[k];
         }
     }
 }
@@ -366,7 +491,9 @@ mod tests {
         let mut seed = 42;
         for &(n, kl, ku) in &[
             (1, 0, 0),
+            (3, 1, 1),
             (5, 1, 1),
+            (64, 1, 1),
             (30, 3, 2),
             (64, 3, 2),
             (17, 16, 16),
@@ -378,6 +505,69 @@ mod tests {
             let err = check_solve(Complex64::new(0.1, 2.0), n, kl, ku, &mut seed);
             assert!(err < 1e-13, "complex n={n} kl={kl} ku={ku}: {err}");
         }
+    }
+
+    /// The tridiagonal fast paths are the general loops unrolled: the same
+    /// operations in the same order, hence the same bits (the seed study's
+    /// checksum depends on it). Small shifts make pivoting frequent.
+    fn tridiagonal_paths_match_general<T: Scalar + PartialEq>(shift: T, seed: &mut u64) {
+        let mut interchanges = 0;
+        for n in [3, 4, 17, 64] {
+            let mut jac = BandMatrix::<f64>::zeros(n, 1, 1);
+            for i in 0..n {
+                for j in i.saturating_sub(1)..=(i + 1).min(n - 1) {
+                    jac.set(i, j, lcg(seed));
+                }
+            }
+            let entry = |i: usize, j: usize| {
+                let a = T::from_real(-jac.get(i, j));
+                if i == j {
+                    a + shift
+                } else {
+                    a
+                }
+            };
+            let mut fast = BandLu::<T>::new(n, 1, 1);
+            fast.factor_tridiagonal_rows(|i| {
+                [
+                    entry(i, i.wrapping_sub(1).min(n - 1)),
+                    entry(i, i),
+                    entry(i, (i + 1).min(n - 1)),
+                ]
+            })
+            .unwrap();
+            let mut general = BandLu::<T>::new(n, 1, 1);
+            general.data.iter_mut().for_each(|x| *x = T::zero());
+            for i in 0..n {
+                for j in i.saturating_sub(1)..=(i + 1).min(n - 1) {
+                    let k = general.at(i, j);
+                    general.data[k] = entry(i, j);
+                }
+            }
+            general.factor_general().unwrap();
+            assert_eq!(fast.pivots, general.pivots, "n = {n}");
+            interchanges += fast
+                .pivots
+                .iter()
+                .enumerate()
+                .filter(|&(k, &p)| p != k)
+                .count();
+            assert_eq!(fast.data, general.data, "n = {n}");
+            assert_eq!(fast.inv_pivot, general.inv_pivot, "n = {n}");
+            let b: Vec<T> = (0..n).map(|_| T::from_real(lcg(seed))).collect();
+            let (mut x_fast, mut x_general) = (b.clone(), b);
+            fast.solve(&mut x_fast);
+            general.solve_general(&mut x_general);
+            assert_eq!(x_fast, x_general, "n = {n}");
+        }
+        assert!(interchanges > 5, "the test must exercise pivoting");
+    }
+
+    #[test]
+    fn tridiagonal_fast_paths_give_the_general_bits() {
+        let mut seed = 3;
+        tridiagonal_paths_match_general(0.05f64, &mut seed);
+        tridiagonal_paths_match_general(Complex64::new(0.1, 0.3), &mut seed);
     }
 
     #[test]

@@ -203,6 +203,31 @@ impl NewtonMatrices {
                 self.lu_real.factor_shifted(shift_real, jac)?;
                 self.lu_complex.factor_shifted(shift_complex, jac)
             }
+            Layout::SecondOrder { ax, av } if ax.bandwidths() == (1, 1) && ax.order() >= 3 => {
+                // A chain: the rows of `s^2 I - s A_v - A_x` straight from
+                // the band rows, with the general closure's arithmetic
+                // (the same bits: the real shift's complex products have a
+                // zero imaginary part).
+                let s = shift_real;
+                self.lu_real.factor_tridiagonal_rows(|i| {
+                    let (v, x) = (av.band_row(i), ax.band_row(i));
+                    [
+                        0.0 - s * v[0] - x[0],
+                        s * s - s * v[1] - x[1],
+                        0.0 - s * v[2] - x[2],
+                    ]
+                })?;
+                let s = shift_complex;
+                let zero = Complex64::new(0.0, 0.0);
+                self.lu_complex.factor_tridiagonal_rows(|i| {
+                    let (v, x) = (av.band_row(i), ax.band_row(i));
+                    [
+                        zero - s * v[0] - x[0],
+                        s * s - s * v[1] - x[1],
+                        zero - s * v[2] - x[2],
+                    ]
+                })
+            }
             Layout::SecondOrder { ax, av } => {
                 let (l, u) = ax.bandwidths();
                 let schur = |s: Complex64| {
@@ -212,7 +237,9 @@ impl NewtonMatrices {
                         } else {
                             Complex64::new(0.0, 0.0)
                         };
-                        d - s * av.get(i, j) - ax.get(i, j)
+                        // (i, j) lies in the band: read the rows directly.
+                        let k = j + l - i;
+                        d - s * av.band_row(i)[k] - ax.band_row(i)[k]
                     }
                 };
                 let real = schur(Complex64::new(shift_real, 0.0));
@@ -263,17 +290,41 @@ fn reduced_solve<T: Scalar>(
 ) {
     let m = tmp.len();
     let (l, u) = av.bandwidths();
-    for k in 0..m {
-        let mut acc = b[2 * k + 1] + shift * b[2 * k];
-        for j in k.saturating_sub(l)..=(k + u).min(m - 1) {
-            acc = acc - T::from_real(av.get(k, j)) * b[2 * j];
+    if (l, u) == (1, 1) {
+        reduced_rhs_tridiagonal(av, shift, b, tmp);
+    } else {
+        for k in 0..m {
+            let mut acc = b[2 * k + 1] + shift * b[2 * k];
+            for j in k.saturating_sub(l)..=(k + u).min(m - 1) {
+                acc = acc - T::from_real(av.get(k, j)) * b[2 * j];
+            }
+            tmp[k] = acc;
         }
-        tmp[k] = acc;
     }
     lu.solve(tmp);
     for k in 0..m {
         let rx = b[2 * k];
         b[2 * k] = tmp[k];
         b[2 * k + 1] = shift * tmp[k] - rx;
+    }
+}
+
+/// The reduced right-hand side `r_v + s r_x - A_v r_x` of
+/// [`reduced_solve`] for a tridiagonal `A_v` (a chain): the general loop's
+/// operations in its order (the same bits), read from the band rows.
+fn reduced_rhs_tridiagonal<T: Scalar>(av: &BandMatrix<f64>, shift: T, b: &[T], tmp: &mut [T]) {
+    let m = tmp.len();
+    for (k, out) in tmp.iter_mut().enumerate() {
+        // Row k holds columns k - 1, k, k + 1.
+        let row = av.band_row(k);
+        let mut acc = b[2 * k + 1] + shift * b[2 * k];
+        if k > 0 {
+            acc = acc - T::from_real(row[0]) * b[2 * k - 2];
+        }
+        acc = acc - T::from_real(row[1]) * b[2 * k];
+        if k + 1 < m {
+            acc = acc - T::from_real(row[2]) * b[2 * k + 2];
+        }
+        *out = acc;
     }
 }
