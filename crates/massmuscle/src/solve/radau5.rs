@@ -513,10 +513,11 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
         }
         let s = (t - self.cont_t) / self.cont_h;
         let (c1m1, c2m1) = (self.tab.c[0] - 1.0, self.tab.c[1] - 1.0);
+        let n = out.len();
+        let [c0, c1, c2, c3] = &self.cont;
+        let (c0, c1, c2, c3) = (&c0[..n], &c1[..n], &c2[..n], &c3[..n]);
         for (i, o) in out.iter_mut().enumerate() {
-            *o = self.cont[0][i]
-                + s * (self.cont[1][i]
-                    + (s - c2m1) * (self.cont[2][i] + (s - c1m1) * self.cont[3][i]));
+            *o = c0[i] + s * (c1[i] + (s - c2m1) * (c2[i] + (s - c1m1) * c3[i]));
         }
     }
 
@@ -571,15 +572,16 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
     }
 
     fn update_scal(&mut self) {
-        for i in 0..self.n {
-            self.scal[i] = self.atol[i] + self.rtol * self.y[i].abs();
+        let rtol = self.rtol;
+        for ((s, a), y) in self.scal.iter_mut().zip(&self.atol).zip(&self.y) {
+            *s = a + rtol * y.abs();
         }
     }
 
     fn eval_rhs(&mut self, t: f64, which: usize) -> Result<(), DomainError> {
         // f at y + z[which] into fz[which]
-        for i in 0..self.n {
-            self.scratch[i] = self.y[i] + self.z[which][i];
+        for ((s, y), z) in self.scratch.iter_mut().zip(&self.y).zip(&self.z[which]) {
+            *s = y + z;
         }
         self.stats.rhs_evals += 1;
         self.sys.rhs(t, &self.scratch, &mut self.fz[which])
@@ -705,11 +707,17 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
                 .iter_mut()
                 .for_each(|z| z.iter_mut().for_each(|x| *x = 0.0));
         }
-        for i in 0..self.n {
-            let zi = [self.z[0][i], self.z[1][i], self.z[2][i]];
-            for k in 0..3 {
-                self.w[k][i] = tab.ti[k][0] * zi[0] + tab.ti[k][1] * zi[1] + tab.ti[k][2] * zi[2];
-            }
+        let n = self.n;
+        let [z0, z1, z2] = &self.z;
+        let (z0, z1, z2) = (&z0[..n], &z1[..n], &z2[..n]);
+        let [w0, w1, w2] = &mut self.w;
+        let (w0, w1, w2) = (&mut w0[..n], &mut w1[..n], &mut w2[..n]);
+        for i in 0..n {
+            let zi = [z0[i], z1[i], z2[i]];
+            let ti = &tab.ti;
+            w0[i] = ti[0][0] * zi[0] + ti[0][1] * zi[1] + ti[0][2] * zi[2];
+            w1[i] = ti[1][0] * zi[0] + ti[1][1] * zi[1] + ti[1][2] * zi[2];
+            w2[i] = ti[2][0] * zi[0] + ti[2][1] * zi[1] + ti[2][2] * zi[2];
         }
     }
 
@@ -743,23 +751,29 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             }
             self.stats.newton_iterations += 1;
             let (g, a, b) = (tab.gamma / h, tab.alpha / h, tab.beta / h);
-            for i in 0..self.n {
-                let f = [self.fz[0][i], self.fz[1][i], self.fz[2][i]];
-                let gi: [f64; 3] = std::array::from_fn(|k| {
-                    tab.ti[k][0] * f[0] + tab.ti[k][1] * f[1] + tab.ti[k][2] * f[2]
-                });
-                let (w1, w2, w3) = (self.w[0][i], self.w[1][i], self.w[2][i]);
-                self.dw_real[i] = gi[0] - g * w1;
-                self.dw_complex[i] =
-                    Complex64::new(gi[1] - (a * w2 - b * w3), gi[2] - (b * w2 + a * w3));
+            {
+                let n = self.n;
+                let [f0, f1, f2] = &self.fz;
+                let (f0, f1, f2) = (&f0[..n], &f1[..n], &f2[..n]);
+                let [w0, w1, w2] = &self.w;
+                let (w0, w1, w2) = (&w0[..n], &w1[..n], &w2[..n]);
+                let (dw_real, dw_complex) = (&mut self.dw_real[..n], &mut self.dw_complex[..n]);
+                for i in 0..n {
+                    let f = [f0[i], f1[i], f2[i]];
+                    let gi: [f64; 3] = std::array::from_fn(|k| {
+                        tab.ti[k][0] * f[0] + tab.ti[k][1] * f[1] + tab.ti[k][2] * f[2]
+                    });
+                    let (w1, w2, w3) = (w0[i], w1[i], w2[i]);
+                    dw_real[i] = gi[0] - g * w1;
+                    dw_complex[i] =
+                        Complex64::new(gi[1] - (a * w2 - b * w3), gi[2] - (b * w2 + a * w3));
+                }
             }
             self.newton.solve_real(&mut self.dw_real);
             self.newton.solve_complex(&mut self.dw_complex);
             let mut sum = 0.0;
-            for i in 0..self.n {
-                let s = self.scal[i];
-                let c = self.dw_complex[i];
-                sum += (self.dw_real[i] / s).powi(2) + (c.re / s).powi(2) + (c.im / s).powi(2);
+            for ((r, c), s) in self.dw_real.iter().zip(&self.dw_complex).zip(&self.scal) {
+                sum += (r / s).powi(2) + (c.re / s).powi(2) + (c.im / s).powi(2);
             }
             let dyno = (sum / (3 * self.n) as f64).sqrt();
             newt += 1;
@@ -791,13 +805,22 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
                 break;
             }
             dynold = dyno.max(UROUND);
-            for i in 0..self.n {
-                self.w[0][i] += self.dw_real[i];
-                self.w[1][i] += self.dw_complex[i].re;
-                self.w[2][i] += self.dw_complex[i].im;
-                let wi = [self.w[0][i], self.w[1][i], self.w[2][i]];
-                for k in 0..3 {
-                    self.z[k][i] = tab.t[k][0] * wi[0] + tab.t[k][1] * wi[1] + tab.t[k][2] * wi[2];
+            {
+                let n = self.n;
+                let [w0, w1, w2] = &mut self.w;
+                let (w0, w1, w2) = (&mut w0[..n], &mut w1[..n], &mut w2[..n]);
+                let [z0, z1, z2] = &mut self.z;
+                let (z0, z1, z2) = (&mut z0[..n], &mut z1[..n], &mut z2[..n]);
+                let (dw_real, dw_complex) = (&self.dw_real[..n], &self.dw_complex[..n]);
+                let t = &tab.t;
+                for i in 0..n {
+                    w0[i] += dw_real[i];
+                    w1[i] += dw_complex[i].re;
+                    w2[i] += dw_complex[i].im;
+                    let wi = [w0[i], w1[i], w2[i]];
+                    z0[i] = t[0][0] * wi[0] + t[0][1] * wi[1] + t[0][2] * wi[2];
+                    z1[i] = t[1][0] * wi[0] + t[1][1] * wi[1] + t[1][2] * wi[2];
+                    z2[i] = t[2][0] * wi[0] + t[2][1] * wi[1] + t[2][2] * wi[2];
                 }
             }
             if self.faccon * dyno <= self.fnewt {
@@ -949,9 +972,13 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
 
     fn estimate_error(&mut self, h: f64) -> f64 {
         let dd = self.tab.dd;
-        for i in 0..self.n {
-            let f2 = (dd[0] * self.z[0][i] + dd[1] * self.z[1][i] + dd[2] * self.z[2][i]) / h;
-            self.dw_real[i] = self.f0[i] + f2;
+        let n = self.n;
+        let [z0, z1, z2] = &self.z;
+        let (z0, z1, z2) = (&z0[..n], &z1[..n], &z2[..n]);
+        let (f0, dw) = (&self.f0[..n], &mut self.dw_real[..n]);
+        for i in 0..n {
+            let f2 = (dd[0] * z0[i] + dd[1] * z1[i] + dd[2] * z2[i]) / h;
+            dw[i] = f0[i] + f2;
         }
         self.newton.solve_real(&mut self.dw_real);
         scaled_rms(&self.dw_real, &self.scal).max(1e-10)
@@ -993,18 +1020,24 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
         }
 
         let (c1, c2) = (tab.c[0], tab.c[1]);
-        for i in 0..self.n {
-            let (z1, z2, z3) = (self.z[0][i], self.z[1][i], self.z[2][i]);
-            self.y[i] += z3;
+        let n = self.n;
+        let [zs1, zs2, zs3] = &self.z;
+        let (zs1, zs2, zs3) = (&zs1[..n], &zs2[..n], &zs3[..n]);
+        let [k0, k1, k2, k3] = &mut self.cont;
+        let (k0, k1, k2, k3) = (&mut k0[..n], &mut k1[..n], &mut k2[..n], &mut k3[..n]);
+        let y = &mut self.y[..n];
+        for i in 0..n {
+            let (z1, z2, z3) = (zs1[i], zs2[i], zs3[i]);
+            y[i] += z3;
             // Newton divided differences through s = 0, c2-1, c1-1, -1.
             let ak1 = (z2 - z3) / (c2 - 1.0);
             let ak = (z1 - z2) / (c1 - c2);
             let acont3 = (ak - z1 / c1) / c2;
             let ak2 = (ak - ak1) / (c1 - 1.0);
-            self.cont[0][i] = self.y[i];
-            self.cont[1][i] = ak1;
-            self.cont[2][i] = ak2;
-            self.cont[3][i] = ak2 - acont3;
+            k0[i] = y[i];
+            k1[i] = ak1;
+            k2[i] = ak2;
+            k3[i] = ak2 - acont3;
         }
         self.t = if last { self.t_bound } else { self.t + h };
         self.cont_t = self.t;
