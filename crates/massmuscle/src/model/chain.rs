@@ -682,19 +682,27 @@ impl Chain {
         inv_mass: impl Fn(usize) -> f64,
     ) -> Result<(), DomainError> {
         let act = self.activation_level(y);
-        for p in 1..=self.moving {
-            dy[2 * (p - 1)] = y[2 * (p - 1) + 1];
-            dy[2 * (p - 1) + 1] = 0.0;
+        let moving = 2 * self.moving;
+        let (ym, dym) = (&y[..moving], &mut dy[..moving]);
+        for (d, s) in dym.chunks_exact_mut(2).zip(ym.chunks_exact(2)) {
+            d[0] = s[1];
+            d[1] = 0.0;
         }
-        for i in 0..self.moving {
-            let (strain, rate) = self.segment_kinematics(y, i);
+        // Walk the segments carrying the point shared with the previous
+        // one (point 0 is fixed); the same arithmetic as
+        // `segment_kinematics`, each point read once.
+        let (l0, mut a) = (self.l0, (0.0, 0.0));
+        for (i, b) in ym.chunks_exact(2).enumerate() {
+            let ((xa, va), (xb, vb)) = (a, (b[0], b[1]));
+            a = (xb, vb);
+            let (strain, rate) = ((xb - xa - l0) / l0, (vb - va) / l0);
             self.check_segment(t, i, strain)?;
             let force = self.force_of(&law(i), strain, rate, act).force;
             // Tension pulls point i towards +x and point i + 1 towards -x.
             if i > 0 {
-                dy[2 * (i - 1) + 1] += force * inv_mass(i - 1);
+                dym[2 * (i - 1) + 1] += force * inv_mass(i - 1);
             }
-            dy[2 * i + 1] -= force * inv_mass(i);
+            dym[2 * i + 1] -= force * inv_mass(i);
         }
         let last = self.mechanical_dim() - 1;
         let end_force = match self.end {
@@ -901,8 +909,17 @@ impl OdeSystem for Chain {
     fn quadrature(&self, t: f64, y: &[f64], g: &mut [f64]) {
         let act = self.activation_level(y);
         let (mut active, mut passive, mut damping, mut metabolic) = (0.0, 0.0, 0.0, 0.0);
+        // Points carried from one segment to the next, as in the rhs (the
+        // same arithmetic as `segment_state`).
+        let (l0, mut a) = (self.l0, (0.0, 0.0));
         for i in 0..self.segments() {
-            let (strain, rate) = self.segment_state(t, y, i);
+            let b = if i < self.moving {
+                (y[2 * i], y[2 * i + 1])
+            } else {
+                self.point_at(t, y, i + 1)
+            };
+            let (strain, rate) = ((b.0 - a.0 - l0) / l0, (b.1 - a.1) / l0);
+            a = b;
             if strain <= -1.0 {
                 continue; // never in an accepted state: the rhs rejects it
             }
@@ -911,7 +928,11 @@ impl OdeSystem for Chain {
             passive -= sf.passive * self.l0 * rate;
             damping -= sf.damping * self.l0 * rate;
             let law = &self.segments[i];
-            metabolic += law.weight * act * law.f0 * law.force_velocity.metabolic_rate(rate);
+            // An unactivated segment adds +0 (the sum starts at +0): skip
+            // its rational function, with the same bits.
+            if law.weight * act != 0.0 {
+                metabolic += law.weight * act * law.f0 * law.force_velocity.metabolic_rate(rate);
+            }
         }
         g[work::ACTIVE] = active;
         g[work::PASSIVE] = passive;
