@@ -23,7 +23,7 @@ use super::ends::{EndCondition, MotionPiece};
 use super::laws::SegmentLaw;
 use super::muscle::MuscleSpec;
 use crate::solve::{BandMatrix, Bandwidth, DomainError, OdeSystem};
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
 
 /// Force of one segment and its partial derivatives.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -111,6 +111,42 @@ pub struct Chain {
     piece: Cell<Piece>,
     /// The prescribed strain path on the current interval (length control).
     motion: Cell<MotionPiece>,
+    /// The segments' force slopes at the last accepted state, for the
+    /// Jacobian there (see [`KeptSlopes`]).
+    kept: RefCell<KeptSlopes>,
+}
+
+/// The force slopes of the moving segments at the state of the last
+/// [`OdeSystem::rhs_at_accepted`]. Radau IIA evaluates its Jacobian at the
+/// accepted state whose derivative it has just computed, so the Jacobian
+/// takes the slopes from here instead of evaluating Otten's curve, Fv and
+/// Fp (two `powf` and two `exp` per segment) a second time: the same
+/// function of the same state, so the same bits. The slopes depend on the
+/// state alone (segments between moving masses), never on `t`.
+#[derive(Debug, Clone, Default)]
+struct KeptSlopes {
+    /// Whether `y` and `slopes` belong together (the evaluation succeeded).
+    valid: bool,
+    /// The state they were computed at.
+    y: Vec<f64>,
+    /// `(dF/d strain, dF/d strain rate)` of each moving segment, the rate
+    /// slope as the Jacobian takes it (the mean of the one-sided slopes
+    /// within the kink band).
+    slopes: Vec<(f64, f64)>,
+}
+
+impl KeptSlopes {
+    /// The slopes, if they were computed at exactly (bit for bit) `y`.
+    fn at(&self, y: &[f64]) -> Option<&[(f64, f64)]> {
+        let same = self.valid
+            && self.y.len() == y.len()
+            && self
+                .y
+                .iter()
+                .zip(y)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+        same.then_some(&self.slopes[..])
+    }
 }
 
 /// Default [`Chain::kink_band`] relative to `|epsdot0|`.
@@ -200,6 +236,7 @@ impl Chain {
             energy_accounting: true,
             piece: Cell::new(piece),
             motion: Cell::new(motion),
+            kept: RefCell::default(),
         }
     }
 
@@ -680,6 +717,7 @@ impl Chain {
         dy: &mut [f64],
         law: impl Fn(usize) -> SegmentLaw,
         inv_mass: impl Fn(usize) -> f64,
+        mut keep: Option<&mut [(f64, f64)]>,
     ) -> Result<(), DomainError> {
         let act = self.activation_level(y);
         let moving = 2 * self.moving;
@@ -697,7 +735,11 @@ impl Chain {
             a = (xb, vb);
             let (strain, rate) = ((xb - xa - l0) / l0, (vb - va) / l0);
             self.check_segment(t, i, strain)?;
-            let force = self.force_of(&law(i), strain, rate, act).force;
+            let sf = self.force_of(&law(i), strain, rate, act);
+            if let Some(slopes) = keep.as_deref_mut() {
+                slopes[i] = (sf.d_strain, self.rate_slope(i, &sf, strain, rate, act));
+            }
+            let force = sf.force;
             // Tension pulls point i towards +x and point i + 1 towards -x.
             if i > 0 {
                 dym[2 * (i - 1) + 1] += force * inv_mass(i - 1);
@@ -733,28 +775,30 @@ impl Chain {
         mut add: impl FnMut(usize, usize, f64, f64),
     ) -> Result<(), DomainError> {
         let act = self.activation_level(y);
+        let kept = self.kept.borrow();
+        let kept = kept.at(y);
         for i in 0..self.moving {
-            let (strain, rate) = self.segment_kinematics(y, i);
-            self.check_segment(t, i, strain)?;
-            let sf = self.segment_force(i, strain, rate, act);
-            let law = &self.segments[i];
-            let d_rate = if rate.abs() < self.kink_band {
-                self.kink_mean_rate_slope(law, strain, act)
-            } else {
-                sf.d_strain_rate
+            let (d_strain, d_rate) = match kept {
+                Some(slopes) => slopes[i],
+                None => {
+                    let (strain, rate) = self.segment_kinematics(y, i);
+                    self.check_segment(t, i, strain)?;
+                    let sf = self.segment_force(i, strain, rate, act);
+                    (sf.d_strain, self.rate_slope(i, &sf, strain, rate, act))
+                }
             };
             // Segment i joins point i (moving index i - 1) and point i + 1
             // (moving index i); strain = (x_{i+1} - x_i - l0) / l0.
             if i > 0 {
                 // Point i is pulled by +F.
                 let inv_ml0 = self.inv_ml0(i - 1);
-                let (ke, kv) = (sf.d_strain * inv_ml0, d_rate * inv_ml0);
+                let (ke, kv) = (d_strain * inv_ml0, d_rate * inv_ml0);
                 add(i - 1, i, ke, kv);
                 add(i - 1, i - 1, -ke, -kv);
             }
             // Point i + 1 is pulled by -F.
             let inv_ml0 = self.inv_ml0(i);
-            let (ke, kv) = (sf.d_strain * inv_ml0, d_rate * inv_ml0);
+            let (ke, kv) = (d_strain * inv_ml0, d_rate * inv_ml0);
             if i > 0 {
                 add(i, i - 1, ke, kv);
             }
@@ -767,6 +811,18 @@ impl Chain {
             add(k, k, d_x * inv_m, d_v * inv_m);
         }
         Ok(())
+    }
+
+    /// The strain-rate slope the Jacobian takes for segment `i` with force
+    /// `sf`: the mean of Fv's one-sided slopes within the kink band (see
+    /// [`Chain::jacobian`](OdeSystem::jacobian)), else the exact one.
+    #[inline(always)]
+    fn rate_slope(&self, i: usize, sf: &SegmentForce, strain: f64, rate: f64, act: f64) -> f64 {
+        if rate.abs() < self.kink_band {
+            self.kink_mean_rate_slope(&self.segments[i], strain, act)
+        } else {
+            sf.d_strain_rate
+        }
     }
 
     /// `1 / (m l0)` of moving mass `k`, computed as the study's code always
@@ -812,10 +868,30 @@ impl OdeSystem for Chain {
             // more instructions at N = 1024, callgrind).
             (Some(law), Some(inv_m)) => {
                 let law = *law;
-                self.rhs_with(t, y, dy, |_| law, |_| inv_m)
+                self.rhs_with(t, y, dy, |_| law, |_| inv_m, None)
             }
-            _ => self.rhs_with(t, y, dy, |i| self.segments[i], |k| self.inv_mass[k]),
+            _ => self.rhs_with(t, y, dy, |i| self.segments[i], |k| self.inv_mass[k], None),
         }
+    }
+
+    /// [`OdeSystem::rhs`], keeping the segments' force slopes for a
+    /// Jacobian at this state (see [`KeptSlopes`]).
+    fn rhs_at_accepted(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError> {
+        let mut kept = self.kept.borrow_mut();
+        kept.valid = false;
+        kept.slopes.resize(self.moving, (0.0, 0.0));
+        let slopes = Some(&mut kept.slopes[..]);
+        match (&self.uniform_law, self.uniform_inv_mass) {
+            (Some(law), Some(inv_m)) => {
+                let law = *law;
+                self.rhs_with(t, y, dy, |_| law, |_| inv_m, slopes)
+            }
+            _ => self.rhs_with(t, y, dy, |i| self.segments[i], |k| self.inv_mass[k], slopes),
+        }?;
+        kept.y.clear();
+        kept.y.extend_from_slice(y);
+        kept.valid = true;
+        Ok(())
     }
 
     /// The analytic Jacobian, exact wherever Fv is differentiable. At the
@@ -1058,6 +1134,49 @@ mod tests {
                     }
                     assert_eq!(full.get(2 * r, 2 * c), 0.0);
                 }
+            }
+        }
+    }
+
+    /// The Jacobian from the slopes kept by `rhs_at_accepted` is the
+    /// Jacobian computed afresh, bit for bit, and slopes kept at another
+    /// state are not used. States with a segment at rest (the kink band's
+    /// mean slope) and a non-uniform chain are included.
+    #[test]
+    fn kept_slopes_give_the_fresh_jacobian() {
+        let mut seed = 5;
+        let uniform = MuscleSpec::new(BASE_MUSCLE, 2.0, 12, 0.6, Fibre::slow(), 0.01).unwrap();
+        let mut mixed = uniform.clone();
+        mixed.profiles.activation_weights = Some((0..11).map(|i| 0.5 + 0.05 * i as f64).collect());
+        for spec in [uniform, mixed] {
+            let chain = Chain::new(&spec);
+            let (n, m) = (chain.dim(), chain.segments());
+            let jacobian = |c: &Chain, y: &[f64]| {
+                let (mut ax, mut av) = (BandMatrix::zeros(m, 1, 1), BandMatrix::zeros(m, 1, 1));
+                c.acceleration_jacobian(0.0, y, &mut ax, &mut av).unwrap();
+                let bits = |b: &BandMatrix<f64>| -> Vec<u64> {
+                    (0..m)
+                        .flat_map(|r| (0..m).map(move |c| (r, c)))
+                        .map(|(r, c)| b.get(r, c).to_bits())
+                        .collect()
+                };
+                (bits(&ax), bits(&av))
+            };
+            let mut dy = vec![0.0; n];
+            for _ in 0..4 {
+                let mut y = random_state(&chain, &mut seed, 10.0);
+                // Segment 4 at rest: its rate slope is the kink band's mean.
+                y[2 * 4 + 1] = y[2 * 3 + 1];
+                let other = random_state(&chain, &mut seed, 10.0);
+                let fresh = jacobian(&Chain::new(&spec), &y);
+                chain.rhs_at_accepted(0.0, &y, &mut dy).unwrap();
+                assert_eq!(jacobian(&chain, &y), fresh, "kept at this state");
+                chain.rhs_at_accepted(0.0, &other, &mut dy).unwrap();
+                assert_eq!(jacobian(&chain, &y), fresh, "kept at another state");
+                // And the derivative is the plain rhs's.
+                let mut plain = vec![0.0; n];
+                chain.rhs(0.0, &other, &mut plain).unwrap();
+                assert_eq!(plain, dy);
             }
         }
     }

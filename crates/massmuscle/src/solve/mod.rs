@@ -81,6 +81,14 @@ pub trait OdeSystem {
     /// Writes `f(t, y)` into `dy`.
     fn rhs(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError>;
 
+    /// [`OdeSystem::rhs`] at a state the integrator has accepted (or starts
+    /// from), where its next Jacobian, if any, is evaluated: a system may
+    /// keep what its Jacobian at exactly this `(t, y)` needs, so as not to
+    /// evaluate it twice. The default keeps nothing.
+    fn rhs_at_accepted(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError> {
+        self.rhs(t, y, dy)
+    }
+
     /// Writes `df/dy` of the leading states at `(t, y)` into `jac`
     /// (already zeroed, of order `dim - driver_dim`, with this system's
     /// bandwidth).

@@ -349,7 +349,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             .collect();
         let fnewt = (10.0 * UROUND / rtol).max(0.03f64.min(rtol.sqrt()));
         let mut f0 = vec![0.0; n];
-        sys.rhs(t0, y0, &mut f0)
+        sys.rhs_at_accepted(t0, y0, &mut f0)
             .map_err(SolverError::InitialState)?;
         let nq = sys.quadrature_dim();
         // Mapped like the state's: rtol' * atol / rtol.
@@ -548,7 +548,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
     pub fn restart(&mut self) -> Result<(), SolverError> {
         self.stats.rhs_evals += 1;
         self.sys
-            .rhs(self.t, &self.y, &mut self.f0)
+            .rhs_at_accepted(self.t, &self.y, &mut self.f0)
             .map_err(|e| SolverError::StepSizeTooSmall {
                 t: self.t,
                 h: self.h,
@@ -1047,7 +1047,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
         self.update_scal();
         self.stats.rhs_evals += 1;
         self.sys
-            .rhs(self.t, &self.y, &mut self.f0)
+            .rhs_at_accepted(self.t, &self.y, &mut self.f0)
             .map_err(|e| SolverError::StepSizeTooSmall {
                 t: self.t,
                 h,
