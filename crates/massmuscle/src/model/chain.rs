@@ -388,6 +388,20 @@ impl Chain {
         strain_rate: f64,
         activation: f64,
     ) -> SegmentForce {
+        self.force_and_length_factor(law, strain, strain_rate, activation)
+            .0
+    }
+
+    /// [`Chain::force_of`] and the value of Otten's curve it used (0 for an
+    /// unactivated segment, which skips it), for the kink band's slope.
+    #[inline(always)]
+    fn force_and_length_factor(
+        &self,
+        law: &SegmentLaw,
+        strain: f64,
+        strain_rate: f64,
+        activation: f64,
+    ) -> (SegmentForce, f64) {
         let q = law.weight * activation;
         // An unactivated segment (a passive phase before the first burst,
         // a zero activation weight) skips Otten's curve and Fv: two powf and
@@ -417,7 +431,7 @@ impl Chain {
             sf.force += sf.damping;
             sf.d_strain_rate += law.damping;
         }
-        sf
+        (sf, fa)
     }
 
     /// Forces of every segment in state `y` at `t`.
@@ -518,11 +532,15 @@ impl Chain {
     /// the two one-sided slopes (see [`OdeSystem::jacobian`]).
     #[inline]
     fn kink_mean_rate_slope(&self, law: &SegmentLaw, strain: f64, act: f64) -> f64 {
-        law.f0
-            * (law.weight * act)
-            * self.active_curve.value(strain)
-            * law.force_velocity.kink_mean_slope()
-            + law.damping
+        Self::kink_slope(law, self.active_curve.value(strain), act)
+    }
+
+    /// [`Chain::kink_mean_rate_slope`] from the value `fa` of Otten's curve
+    /// (when `q = 0` any finite `fa` gives the same bits: it multiplies
+    /// `f0 q = +0`).
+    #[inline(always)]
+    fn kink_slope(law: &SegmentLaw, fa: f64, act: f64) -> f64 {
+        law.f0 * (law.weight * act) * fa * law.force_velocity.kink_mean_slope() + law.damping
     }
 
     /// The end force `F_end` (docs/model.md 11), N: the load; or the last
@@ -735,9 +753,9 @@ impl Chain {
             a = (xb, vb);
             let (strain, rate) = ((xb - xa - l0) / l0, (vb - va) / l0);
             self.check_segment(t, i, strain)?;
-            let sf = self.force_of(&law(i), strain, rate, act);
+            let (sf, fa) = self.force_and_length_factor(&law(i), strain, rate, act);
             if let Some(slopes) = keep.as_deref_mut() {
-                slopes[i] = (sf.d_strain, self.rate_slope(i, &sf, strain, rate, act));
+                slopes[i] = (sf.d_strain, self.rate_slope(i, &sf, fa, rate, act));
             }
             let force = sf.force;
             // Tension pulls point i towards +x and point i + 1 towards -x.
@@ -783,8 +801,9 @@ impl Chain {
                 None => {
                     let (strain, rate) = self.segment_kinematics(y, i);
                     self.check_segment(t, i, strain)?;
-                    let sf = self.segment_force(i, strain, rate, act);
-                    (sf.d_strain, self.rate_slope(i, &sf, strain, rate, act))
+                    let (sf, fa) =
+                        self.force_and_length_factor(&self.segments[i], strain, rate, act);
+                    (sf.d_strain, self.rate_slope(i, &sf, fa, rate, act))
                 }
             };
             // Segment i joins point i (moving index i - 1) and point i + 1
@@ -816,10 +835,11 @@ impl Chain {
     /// The strain-rate slope the Jacobian takes for segment `i` with force
     /// `sf`: the mean of Fv's one-sided slopes within the kink band (see
     /// [`Chain::jacobian`](OdeSystem::jacobian)), else the exact one.
+    /// `fa` is the value of Otten's curve `sf` was computed with.
     #[inline(always)]
-    fn rate_slope(&self, i: usize, sf: &SegmentForce, strain: f64, rate: f64, act: f64) -> f64 {
+    fn rate_slope(&self, i: usize, sf: &SegmentForce, fa: f64, rate: f64, act: f64) -> f64 {
         if rate.abs() < self.kink_band {
-            self.kink_mean_rate_slope(&self.segments[i], strain, act)
+            Self::kink_slope(&self.segments[i], fa, act)
         } else {
             sf.d_strain_rate
         }
