@@ -785,7 +785,9 @@ impl Chain {
     /// Calls `add(row, col, d_a/d_x, d_a/d_v)` for every contribution of a
     /// segment force to the acceleration of moving mass `row` with respect
     /// to the position and velocity of moving mass `col` (0-based over the
-    /// moving masses).
+    /// moving masses). Always inlined, so that `add` is too (as a call per
+    /// entry it cost 3 % of the instructions at N = 64, callgrind).
+    #[inline(always)]
     fn acceleration_derivatives(
         &self,
         t: f64,
@@ -982,9 +984,18 @@ impl OdeSystem for Chain {
         da_dx: &mut BandMatrix<f64>,
         da_dv: &mut BandMatrix<f64>,
     ) -> Result<(), DomainError> {
+        // Both blocks share the band; index them once per entry (through
+        // `BandMatrix::add` the closure was not inlined: 3 % of the
+        // instructions at N = 64, callgrind).
+        let (lower, upper) = da_dx.bandwidths();
+        assert_eq!(da_dv.bandwidths(), (lower, upper), "blocks of one band");
+        let width = lower + upper + 1;
+        let (ax, av) = (da_dx.band_data_mut(), da_dv.band_data_mut());
         self.acceleration_derivatives(t, y, |row, col, d_x, d_v| {
-            da_dx.add(row, col, d_x);
-            da_dv.add(row, col, d_v);
+            debug_assert!(col + lower >= row && col <= row + upper);
+            let k = row * width + (col + lower - row);
+            ax[k] += d_x;
+            av[k] += d_v;
         })
     }
 

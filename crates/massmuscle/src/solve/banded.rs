@@ -116,12 +116,13 @@ impl<T: Scalar> BandMatrix<T> {
         self.data[k] = value;
     }
 
-    /// Adds to entry `(i, j)` (same panics as [`BandMatrix::set`]).
+    /// Adds to entry `(i, j)` (same panics as [`BandMatrix::set`]). Kept
+    /// small enough to inline: a Jacobian assembles itself from these.
     #[inline]
     pub fn add(&mut self, i: usize, j: usize, value: T) {
-        let k = self
-            .index(i, j)
-            .unwrap_or_else(|| panic!("entry ({i}, {j}) outside the band"));
+        let inside = i < self.n && j < self.n && j + self.lower >= i && j <= i + self.upper;
+        assert!(inside, "entry outside the band");
+        let k = i * (self.lower + self.upper + 1) + (j + self.lower - i);
         self.data[k] = self.data[k] + value;
     }
 
@@ -131,6 +132,13 @@ impl<T: Scalar> BandMatrix<T> {
     pub fn band_row(&self, i: usize) -> &[T] {
         let w = self.lower + self.upper + 1;
         &self.data[i * w..(i + 1) * w]
+    }
+
+    /// The stored bands, row after row (row `i` at
+    /// `i * (lower + upper + 1)`, see [`BandMatrix::band_row`]).
+    #[inline]
+    pub fn band_data_mut(&mut self) -> &mut [T] {
+        &mut self.data
     }
 
     /// Sets every entry to zero.
