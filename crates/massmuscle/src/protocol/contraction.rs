@@ -117,6 +117,18 @@ pub fn solver_options(chain: &Chain, solver: &SolverSettings, epsdot0: f64) -> R
 
 /// Index of the velocity-peak event in [`run_contraction`]'s list.
 const PEAK: usize = 0;
+/// Index of the length-floor event of [`run_contraction_above`], after the
+/// strain limit.
+const LENGTH_FLOOR: usize = 2;
+
+/// How a run with a length floor ended (see [`run_contraction_above`]).
+pub(crate) enum Ended {
+    /// The run as without a floor.
+    Contraction(Box<Contraction>),
+    /// The muscle shortened to the floor before its velocity peak; the
+    /// solver counters of the run so far.
+    BelowFloor(SolverStats),
+}
 
 /// Runs `chain` from the rest state `y0` under `stop` rules: events are the
 /// velocity peak of the free end (a local minimum of `v_N` while it is
@@ -130,8 +142,32 @@ pub fn run_contraction(
     epsdot0: f64,
     record: bool,
 ) -> Result<Contraction, SimulationError> {
+    match run_contraction_above(chain, y0, solver, stop, epsdot0, record, None)? {
+        Ended::Contraction(c) => Ok(*c),
+        Ended::BelowFloor(_) => unreachable!("only a length floor ends a run early"),
+    }
+}
+
+/// [`run_contraction`], ended early if the muscle shortens to
+/// `length_floor` (m) before its velocity peak. Up to that moment the run
+/// takes exactly the steps of the run without a floor, so a run that
+/// reaches its peak first is that run, bit for bit. A floor needs the run
+/// to stop at its first peak (no `t_end`).
+pub(crate) fn run_contraction_above(
+    chain: &Chain,
+    y0: &[f64],
+    solver: &SolverSettings,
+    stop: &StopRules,
+    epsdot0: f64,
+    record: bool,
+    length_floor: Option<f64>,
+) -> Result<Ended, SimulationError> {
     let accel_index = chain.mechanical_dim() - 1;
     let stop_at_first_peak = stop.t_end.is_none();
+    assert!(
+        stop_at_first_peak || length_floor.is_none(),
+        "a length floor needs a run that stops at its first peak"
+    );
     let mut events = vec![Event {
         // A local minimum of the end velocity: acceleration crosses - to +.
         g: Box::new(move |_, y, dydt| match dydt {
@@ -145,6 +181,14 @@ pub fn run_contraction(
     if stop_at_first_peak {
         events.push(Event {
             g: Box::new(|t, y, _| chain.min_strain(t, y).0 - stop.strain_limit),
+            direction: Direction::Falling,
+            terminal: true,
+            accept: None,
+        });
+    }
+    if let Some(floor) = length_floor {
+        events.push(Event {
+            g: Box::new(move |_, y, _| chain.length(y) - floor),
             direction: Direction::Falling,
             terminal: true,
             accept: None,
@@ -176,6 +220,7 @@ pub fn run_contraction(
         SimulationError::from_solver(e.error, segment).with_partial(e.trajectory)
     })?;
     let reason = match run.end {
+        LoopEnd::Event(LENGTH_FLOOR) => return Ok(Ended::BelowFloor(run.stats)),
         LoopEnd::Event(PEAK) => StopReason::Peak,
         LoopEnd::Event(_) => StopReason::StrainLimit,
         LoopEnd::Finished if stop.t_end.is_some() => StopReason::TEnd,
@@ -204,7 +249,7 @@ pub fn run_contraction(
         residual: kinetic - (q[work::ACTIVE] + q[work::PASSIVE] + q[work::LOAD] + q[work::DAMPING]),
     });
     let energetics = (q.len() == work::TOTAL).then(|| Energetics::from_quadratures(q));
-    Ok(Contraction {
+    Ok(Ended::Contraction(Box::new(Contraction {
         peak: best,
         energetics,
         stop_reason: reason,
@@ -213,5 +258,5 @@ pub fn run_contraction(
         energy,
         stats: run.stats,
         trajectory: run.trajectory,
-    })
+    })))
 }

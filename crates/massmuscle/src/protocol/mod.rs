@@ -111,17 +111,33 @@ pub fn contraction_from_strain(
     strain: f64,
     record: bool,
 ) -> Result<Contraction, SimulationError> {
+    match contraction_above(plan, strain, record, None)? {
+        contraction::Ended::Contraction(c) => Ok(*c),
+        contraction::Ended::BelowFloor(_) => unreachable!("only a length floor ends a run early"),
+    }
+}
+
+/// [`contraction_from_strain`], ended early if the muscle shortens to
+/// `length_floor` before its velocity peak
+/// (see [`contraction::run_contraction_above`]).
+fn contraction_above(
+    plan: &SimulationPlan,
+    strain: f64,
+    record: bool,
+    length_floor: Option<f64>,
+) -> Result<contraction::Ended, SimulationError> {
     let mut chain = Chain::new(&plan.muscle);
     // The time series carry the work columns, so recording needs them.
     chain.energy_accounting = plan.energy || record;
     let y0 = chain.uniform_state(strain);
-    contraction::run_contraction(
+    contraction::run_contraction_above(
         &chain,
         &y0,
         &plan.solver,
         &plan.stop,
         plan.muscle.fibre.epsdot0,
         record,
+        length_floor,
     )
 }
 

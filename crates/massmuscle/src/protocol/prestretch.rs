@@ -4,8 +4,23 @@
 //! `r(eps) = L(t_peak)/L0 - 1` need not be monotone, so the search scans a
 //! grid upwards from `eps = 0` (simulation I itself) and refines the first
 //! sign change with Brent's method, never bisecting blindly.
+//!
+//! **The point `eps = 0` is run in full only when its value can matter.**
+//! Up to its velocity peak (the first minimum of `v_N`) the free end
+//! accelerates towards shortening once it moves that way, so a muscle that
+//! has fallen below `L0` before its peak is shorter still at the peak:
+//! `r(0) < 0`. A run from `L0` usually falls below `L0 (1 - 1e-12)` in its
+//! first step or two, and stopping it there proves `r(0) < 0` (a run that
+//! peaks first is the full run). With that proof the first pair of the
+//! scan decides nothing unless `r(0.02) >= 0`, and `r(0)` is run in full
+//! only then, or for the closest point (reported when no sign change turns
+//! up, taken over every point). The scan takes the same decisions on the
+//! same values as one that runs `eps = 0` in full first: one integration
+//! fewer in most searches (a muscle that lengthens first, under a load
+//! above its force, gets no proof and the full run).
 
-use super::{contraction_from_strain, Contraction, Metrics, Outcome, Status};
+use super::contraction::Ended;
+use super::{contraction_above, contraction_from_strain, Contraction, Metrics, Outcome, Status};
 use crate::config::SimulationPlan;
 use crate::error::SimulationError;
 use crate::solve::events::brent_root;
@@ -17,13 +32,17 @@ pub const PRESTRETCH_MAX: f64 = 0.5;
 pub const SCAN_STEP: f64 = 0.02;
 /// The root is located to this absolute tolerance in strain.
 pub const PRESTRETCH_TOLERANCE: f64 = 1e-10;
+/// A run from `L0` that falls below `L0 (1 - this)` before its peak proves
+/// `r(0) < 0` (module docs); relative, far above rounding.
+const BELOW_OPTIMAL: f64 = 1e-12;
 
 struct Search<'a> {
     plan: &'a SimulationPlan,
     stats: SolverStats,
     integrations: usize,
-    /// Best interior result so far: (|residual|, strain).
-    best: Option<(f64, f64)>,
+    /// Every residual evaluated, in the order a scan that runs `eps = 0`
+    /// first evaluates them (for the closest point, the first of equals).
+    residuals: Vec<(f64, Option<f64>)>,
     /// Every contraction run so far, by initial strain, kept (`Some`) when
     /// no trajectory is wanted: the answer is always one of them (a scan
     /// point, Brent's last iterate or the best point), so the final run is
@@ -37,17 +56,71 @@ impl Search<'_> {
     /// Residual at `strain`, or `None` if that run has no interior peak.
     fn residual(&mut self, strain: f64) -> Result<Option<f64>, SimulationError> {
         let c = contraction_from_strain(self.plan, strain, false)?;
+        Ok(self.keep(strain, c))
+    }
+
+    /// Records the full run `c` from `strain` and returns its residual.
+    fn keep(&mut self, strain: f64, c: Contraction) -> Option<f64> {
         self.stats.accumulate(&c.stats);
         self.integrations += 1;
         let r = (c.peak.interior && c.peak.velocity < 0.0)
             .then(|| c.peak.length / self.plan.muscle.optimal_length - 1.0);
         self.runs.push((strain, (!self.record).then_some(c)));
-        if let Some(r) = r {
-            if self.best.is_none_or(|(b, _)| r.abs() < b) {
-                self.best = Some((r.abs(), strain));
+        if strain == 0.0 {
+            // Run late (see the module docs), but first in the order.
+            self.residuals.insert(0, (strain, r));
+        } else {
+            self.residuals.push((strain, r));
+        }
+        r
+    }
+
+    /// The residual at `eps = 0`, run once when first asked for.
+    fn residual_at_zero(&mut self) -> Result<Option<f64>, SimulationError> {
+        match self.residuals.first() {
+            Some(&(0.0, r)) => Ok(r),
+            _ => self.residual(0.0),
+        }
+    }
+
+    /// Whether `r(0) < 0` is proved by a run from `L0` stopped where it
+    /// falls below `L0 (1 - BELOW_OPTIMAL)` before its peak (module docs).
+    /// A run that peaks first is the full run and is kept as `r(0)`; a run
+    /// with a `t_end` (whose peak is the deepest, not the first) proves
+    /// nothing and is run in full.
+    fn zero_is_negative(&mut self) -> Result<bool, SimulationError> {
+        if self.plan.stop.t_end.is_some() {
+            self.residual_at_zero()?;
+            return Ok(false);
+        }
+        let floor = self.plan.muscle.optimal_length * (1.0 - BELOW_OPTIMAL);
+        match contraction_above(self.plan, 0.0, false, Some(floor))? {
+            Ended::BelowFloor(stats) => {
+                // Counted: the counters describe the work of the search.
+                self.stats.accumulate(&stats);
+                self.integrations += 1;
+                Ok(true)
+            }
+            Ended::Contraction(c) => {
+                self.keep(0.0, *c);
+                Ok(false)
             }
         }
-        Ok(r)
+    }
+
+    /// The closest interior result, `(|residual|, strain)`: the first of
+    /// equals in scan order. Needs `eps = 0` too.
+    fn closest(&mut self) -> Result<Option<(f64, f64)>, SimulationError> {
+        self.residual_at_zero()?;
+        let mut best: Option<(f64, f64)> = None;
+        for &(strain, r) in &self.residuals {
+            if let Some(r) = r {
+                if best.is_none_or(|(b, _)| r.abs() < b) {
+                    best = Some((r.abs(), strain));
+                }
+            }
+        }
+        Ok(best)
     }
 
     /// The answer's contraction from `strain`: looked up among the runs of
@@ -76,17 +149,26 @@ pub fn auto_prestretch(plan: &SimulationPlan, record: bool) -> Result<Outcome, S
         plan,
         stats: SolverStats::default(),
         integrations: 0,
-        best: None,
+        residuals: Vec::new(),
         runs: Vec::new(),
         record,
     };
-    let mut prev = (0.0, search.residual(0.0)?);
+    // `None`: r(0) proved negative but not run in full (module docs), so
+    // the first pair decides nothing unless r(0.02) >= 0.
+    let mut prev: (f64, Option<Option<f64>>) = if search.zero_is_negative()? {
+        (0.0, None)
+    } else {
+        (0.0, Some(search.residual_at_zero()?))
+    };
     let steps = (PRESTRETCH_MAX / SCAN_STEP).round() as usize;
     let mut root = None;
     for k in 1..=steps {
         let strain = k as f64 * SCAN_STEP;
         let r = search.residual(strain)?;
-        if let (Some(ra), Some(rb)) = (prev.1, r) {
+        if prev.1.is_none() && r.is_some_and(|rb| rb >= 0.0 || rb.is_nan()) {
+            prev.1 = Some(search.residual_at_zero()?);
+        }
+        if let (Some(Some(ra)), Some(rb)) = (prev.1, r) {
             if rb == 0.0 {
                 root = Some(strain);
                 break;
@@ -116,13 +198,13 @@ pub fn auto_prestretch(plan: &SimulationPlan, record: bool) -> Result<Outcome, S
                 break;
             }
         }
-        prev = (strain, r);
+        prev = (strain, Some(r));
     }
     let (strain, reachable) = match root {
         Some(e) if e > 0.0 => (e, true),
         _ => (
             search
-                .best
+                .closest()?
                 .map_or(PRESTRETCH_MAX, |(_, e)| e.max(SCAN_STEP)),
             false,
         ),
@@ -135,4 +217,112 @@ pub fn auto_prestretch(plan: &SimulationPlan, record: bool) -> Result<Outcome, S
     outcome.stats = search.stats;
     outcome.integrations = search.integrations;
     Ok(outcome)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{ProtocolKind, SimulationConfig};
+
+    fn plan(fibre: &str, scale: f64, activation: f64, load: f64) -> SimulationPlan {
+        let mut p = SimulationConfig {
+            fibre: Some(fibre.parse().unwrap()),
+            scale: Some(scale),
+            activation: Some(activation),
+            load: Some(load),
+            ..Default::default()
+        }
+        .resolve()
+        .unwrap();
+        p.protocol = ProtocolKind::Prestretch;
+        p
+    }
+
+    /// The search as first written: every scan point from `eps = 0` run in
+    /// full, the first sign change refined, else the closest point.
+    fn plain_search(p: &SimulationPlan) -> (f64, bool) {
+        let residual = |e: f64| {
+            let c = contraction_from_strain(p, e, false).unwrap();
+            (c.peak.interior && c.peak.velocity < 0.0)
+                .then(|| c.peak.length / p.muscle.optimal_length - 1.0)
+        };
+        let mut seen: Vec<(f64, Option<f64>)> = vec![(0.0, residual(0.0))];
+        let steps = (PRESTRETCH_MAX / SCAN_STEP).round() as usize;
+        let mut root = None;
+        for k in 1..=steps {
+            let strain = k as f64 * SCAN_STEP;
+            let (prev, r) = (seen[seen.len() - 1], residual(strain));
+            seen.push((strain, r));
+            if let (Some(ra), Some(rb)) = (prev.1, r) {
+                if rb == 0.0 {
+                    root = Some(strain);
+                    break;
+                }
+                if ra.signum() != rb.signum() {
+                    let g = |e: f64| {
+                        let r = residual(e);
+                        seen.push((e, r));
+                        r.unwrap_or(f64::NAN)
+                    };
+                    root = Some(brent_root(
+                        g,
+                        prev.0,
+                        strain,
+                        ra,
+                        rb,
+                        PRESTRETCH_TOLERANCE,
+                        100,
+                    ));
+                    break;
+                }
+            }
+        }
+        match root {
+            Some(e) if e > 0.0 => (e, true),
+            _ => {
+                let mut best: Option<(f64, f64)> = None;
+                for &(e, r) in &seen {
+                    if let Some(r) = r {
+                        if best.is_none_or(|(b, _)| r.abs() < b) {
+                            best = Some((r.abs(), e));
+                        }
+                    }
+                }
+                (
+                    best.map_or(PRESTRETCH_MAX, |(_, e)| e.max(SCAN_STEP)),
+                    false,
+                )
+            }
+        }
+    }
+
+    /// The search that proves `r(0) < 0` instead of running it finds the
+    /// plain search's prestretch, bit for bit: a root below the first scan
+    /// step (the 1 g muscle), a root further up, an unreachable optimum,
+    /// and a muscle under a load above its force, which lengthens first
+    /// (no proof: `eps = 0` is run in full).
+    #[test]
+    fn the_search_finds_what_the_plain_scan_finds() {
+        for (p, proved) in [
+            (plan("slow", 1.0, 0.2, 0.01), true),
+            (plan("fast", 10.0, 0.6, 0.01), true),
+            (plan("fast", 25.0, 0.2, 0.01), true),
+            (plan("slow", 3.0, 0.3, 0.35), false),
+        ] {
+            let o = auto_prestretch(&p, false).unwrap();
+            let m = o.shortening().unwrap();
+            let (strain, reachable) = plain_search(&p);
+            assert_eq!(m.prestretch, Some(strain), "{:?}", p.muscle.fibre);
+            assert_eq!(m.status != Status::Unreachable, reachable);
+            let mut search = Search {
+                plan: &p,
+                stats: SolverStats::default(),
+                integrations: 0,
+                residuals: Vec::new(),
+                runs: Vec::new(),
+                record: false,
+            };
+            assert_eq!(search.zero_is_negative().unwrap(), proved);
+        }
+    }
 }
