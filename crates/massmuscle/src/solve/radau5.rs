@@ -771,9 +771,32 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             }
             self.newton.solve_real(&mut self.dw_real);
             self.newton.solve_complex(&mut self.dw_complex);
+            // The increment's norm and the update of the iterate in one pass
+            // over the vectors (at N = 1024 they no longer fit in cache).
+            // An iteration that then gives up leaves an updated iterate
+            // behind, which is harmless: a failed attempt's retry starts
+            // from fresh starting values.
             let mut sum = 0.0;
-            for ((r, c), s) in self.dw_real.iter().zip(&self.dw_complex).zip(&self.scal) {
-                sum += (r / s).powi(2) + (c.re / s).powi(2) + (c.im / s).powi(2);
+            {
+                let n = self.n;
+                let [w0, w1, w2] = &mut self.w;
+                let (w0, w1, w2) = (&mut w0[..n], &mut w1[..n], &mut w2[..n]);
+                let [z0, z1, z2] = &mut self.z;
+                let (z0, z1, z2) = (&mut z0[..n], &mut z1[..n], &mut z2[..n]);
+                let (dw_real, dw_complex) = (&self.dw_real[..n], &self.dw_complex[..n]);
+                let scal = &self.scal[..n];
+                let t = &tab.t;
+                for i in 0..n {
+                    let (r, c, s) = (dw_real[i], dw_complex[i], scal[i]);
+                    sum += (r / s).powi(2) + (c.re / s).powi(2) + (c.im / s).powi(2);
+                    w0[i] += r;
+                    w1[i] += c.re;
+                    w2[i] += c.im;
+                    let wi = [w0[i], w1[i], w2[i]];
+                    z0[i] = t[0][0] * wi[0] + t[0][1] * wi[1] + t[0][2] * wi[2];
+                    z1[i] = t[1][0] * wi[0] + t[1][1] * wi[1] + t[1][2] * wi[2];
+                    z2[i] = t[2][0] * wi[0] + t[2][1] * wi[1] + t[2][2] * wi[2];
+                }
             }
             let dyno = (sum / (3 * self.n) as f64).sqrt();
             newt += 1;
@@ -805,24 +828,6 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
                 break;
             }
             dynold = dyno.max(UROUND);
-            {
-                let n = self.n;
-                let [w0, w1, w2] = &mut self.w;
-                let (w0, w1, w2) = (&mut w0[..n], &mut w1[..n], &mut w2[..n]);
-                let [z0, z1, z2] = &mut self.z;
-                let (z0, z1, z2) = (&mut z0[..n], &mut z1[..n], &mut z2[..n]);
-                let (dw_real, dw_complex) = (&self.dw_real[..n], &self.dw_complex[..n]);
-                let t = &tab.t;
-                for i in 0..n {
-                    w0[i] += dw_real[i];
-                    w1[i] += dw_complex[i].re;
-                    w2[i] += dw_complex[i].im;
-                    let wi = [w0[i], w1[i], w2[i]];
-                    z0[i] = t[0][0] * wi[0] + t[0][1] * wi[1] + t[0][2] * wi[2];
-                    z1[i] = t[1][0] * wi[0] + t[1][1] * wi[1] + t[1][2] * wi[2];
-                    z2[i] = t[2][0] * wi[0] + t[2][1] * wi[1] + t[2][2] * wi[2];
-                }
-            }
             if self.faccon * dyno <= self.fnewt {
                 outcome.converged = true;
                 break;
