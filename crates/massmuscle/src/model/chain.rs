@@ -121,14 +121,19 @@ pub struct Chain {
 /// accepted state whose derivative it has just computed, so the Jacobian
 /// takes the slopes from here instead of evaluating Otten's curve, Fv and
 /// Fp (two `powf` and two `exp` per segment) a second time: the same
-/// function of the same state, so the same bits. The slopes depend on the
-/// state alone (segments between moving masses), never on `t`.
+/// function of the same arguments, so the same bits. The slopes depend on
+/// the state (segments between moving masses), never on `t`, and on the
+/// chain's public `l0`, `kink_band` and activation: those are part of the
+/// key too, so that a caller who changes one between the two evaluations
+/// gets a fresh Jacobian.
 #[derive(Debug, Clone, Default)]
 struct KeptSlopes {
     /// Whether `y` and `slopes` belong together (the evaluation succeeded).
     valid: bool,
     /// The state they were computed at.
     y: Vec<f64>,
+    /// `l0`, `kink_band` and the activation level they were computed with.
+    parameters: [u64; 3],
     /// `(dF/d strain, dF/d strain rate)` of each moving segment, the rate
     /// slope as the Jacobian takes it (the mean of the one-sided slopes
     /// within the kink band).
@@ -136,9 +141,16 @@ struct KeptSlopes {
 }
 
 impl KeptSlopes {
-    /// The slopes, if they were computed at exactly (bit for bit) `y`.
-    fn at(&self, y: &[f64]) -> Option<&[(f64, f64)]> {
+    /// The key's parameters of `chain` at activation `act`.
+    fn parameters(chain: &Chain, act: f64) -> [u64; 3] {
+        [chain.l0, chain.kink_band, act].map(f64::to_bits)
+    }
+
+    /// The slopes, if they were computed at exactly (bit for bit) `y` with
+    /// these parameters.
+    fn at(&self, y: &[f64], parameters: [u64; 3]) -> Option<&[(f64, f64)]> {
         let same = self.valid
+            && self.parameters == parameters
             && self.y.len() == y.len()
             && self
                 .y
@@ -796,7 +808,7 @@ impl Chain {
     ) -> Result<(), DomainError> {
         let act = self.activation_level(y);
         let kept = self.kept.borrow();
-        let kept = kept.at(y);
+        let kept = kept.at(y, KeptSlopes::parameters(self, act));
         for i in 0..self.moving {
             let (d_strain, d_rate) = match kept {
                 Some(slopes) => slopes[i],
@@ -912,6 +924,7 @@ impl OdeSystem for Chain {
         }?;
         kept.y.clear();
         kept.y.extend_from_slice(y);
+        kept.parameters = KeptSlopes::parameters(self, self.activation_level(y));
         kept.valid = true;
         Ok(())
     }
@@ -992,7 +1005,10 @@ impl OdeSystem for Chain {
         let width = lower + upper + 1;
         let (ax, av) = (da_dx.band_data_mut(), da_dv.band_data_mut());
         self.acceleration_derivatives(t, y, |row, col, d_x, d_v| {
-            debug_assert!(col + lower >= row && col <= row + upper);
+            assert!(
+                col + lower >= row && col <= row + upper,
+                "entry outside the band"
+            );
             let k = row * width + (col + lower - row);
             ax[k] += d_x;
             av[k] += d_v;
@@ -1204,6 +1220,15 @@ mod tests {
                 assert_eq!(jacobian(&chain, &y), fresh, "kept at this state");
                 chain.rhs_at_accepted(0.0, &other, &mut dy).unwrap();
                 assert_eq!(jacobian(&chain, &y), fresh, "kept at another state");
+                // A kink band changed after the slopes were kept is seen.
+                let mut wide = chain.clone();
+                wide.rhs_at_accepted(0.0, &y, &mut vec![0.0; n]).unwrap();
+                wide.kink_band *= 1e6;
+                let mut fresh_wide = Chain::new(&spec);
+                fresh_wide.kink_band = wide.kink_band;
+                let fresh_wide = jacobian(&fresh_wide, &y);
+                assert_ne!(fresh_wide, fresh, "the wider band changes a slope");
+                assert_eq!(jacobian(&wide, &y), fresh_wide, "kept with another band");
                 // And the derivative is the plain rhs's.
                 let mut plain = vec![0.0; n];
                 chain.rhs(0.0, &other, &mut plain).unwrap();

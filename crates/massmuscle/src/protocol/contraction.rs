@@ -117,9 +117,6 @@ pub fn solver_options(chain: &Chain, solver: &SolverSettings, epsdot0: f64) -> R
 
 /// Index of the velocity-peak event in [`run_contraction`]'s list.
 const PEAK: usize = 0;
-/// Index of the length-floor event of [`run_contraction_above`], after the
-/// strain limit.
-const LENGTH_FLOOR: usize = 2;
 
 /// How a run with a length floor ended (see [`run_contraction_above`]).
 pub(crate) enum Ended {
@@ -186,6 +183,9 @@ pub(crate) fn run_contraction_above(
             accept: None,
         });
     }
+    // The strain limit's index (it exists whenever a floor does).
+    const STRAIN_LIMIT: usize = PEAK + 1;
+    let floor_index = events.len();
     if let Some(floor) = length_floor {
         events.push(Event {
             g: Box::new(move |_, y, _| chain.length(y) - floor),
@@ -220,9 +220,12 @@ pub(crate) fn run_contraction_above(
         SimulationError::from_solver(e.error, segment).with_partial(e.trajectory)
     })?;
     let reason = match run.end {
-        LoopEnd::Event(LENGTH_FLOOR) => return Ok(Ended::BelowFloor(run.stats)),
         LoopEnd::Event(PEAK) => StopReason::Peak,
-        LoopEnd::Event(_) => StopReason::StrainLimit,
+        LoopEnd::Event(STRAIN_LIMIT) if stop_at_first_peak => StopReason::StrainLimit,
+        LoopEnd::Event(k) if k == floor_index && length_floor.is_some() => {
+            return Ok(Ended::BelowFloor(run.stats))
+        }
+        LoopEnd::Event(k) => unreachable!("event {k} is not terminal or does not exist"),
         LoopEnd::Finished if stop.t_end.is_some() => StopReason::TEnd,
         LoopEnd::Finished => StopReason::TimeLimit,
     };

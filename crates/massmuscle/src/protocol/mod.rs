@@ -42,7 +42,9 @@ pub struct Outcome {
     pub energy: Option<EnergyBalance>,
     /// Solver counters, summed over every integration the protocol ran.
     pub stats: SolverStats,
-    /// Integrations run (more than one for an automatic prestretch).
+    /// Integrations run (more than one for an automatic prestretch, whose
+    /// count and `stats` include the short run that proves `r(0) < 0`; see
+    /// `protocol::prestretch`).
     pub integrations: usize,
     /// The solution of the reported integration, if asked for.
     pub trajectory: Option<Trajectory>,

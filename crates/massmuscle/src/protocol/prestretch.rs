@@ -9,9 +9,11 @@
 //! Up to its velocity peak (the first minimum of `v_N`) the free end
 //! accelerates towards shortening once it moves that way, so a muscle that
 //! has fallen below `L0` before its peak is shorter still at the peak:
-//! `r(0) < 0`. A run from `L0` usually falls below `L0 (1 - 1e-12)` in its
-//! first step or two, and stopping it there proves `r(0) < 0` (a run that
-//! peaks first is the full run). With that proof the first pair of the
+//! `r(0) < 0`. A run from `L0` usually falls below `L0 (1 - m)` in its
+//! first few steps, and stopping it there proves `r(0) < 0` (a run that
+//! peaks first is the full run). The margin `m` (100 rtol, at least 1e-9)
+//! keeps the proof clear of the integration error: a peak within `m L0`
+//! of shortening after the crossing is no proof, and gets the full run. With that proof the first pair of the
 //! scan decides nothing unless `r(0.02) >= 0`, and `r(0)` is run in full
 //! only then, or for the closest point (reported when no sign change turns
 //! up, taken over every point). The scan takes the same decisions on the
@@ -32,9 +34,11 @@ pub const PRESTRETCH_MAX: f64 = 0.5;
 pub const SCAN_STEP: f64 = 0.02;
 /// The root is located to this absolute tolerance in strain.
 pub const PRESTRETCH_TOLERANCE: f64 = 1e-10;
-/// A run from `L0` that falls below `L0 (1 - this)` before its peak proves
-/// `r(0) < 0` (module docs); relative, far above rounding.
-const BELOW_OPTIMAL: f64 = 1e-12;
+/// The smallest margin `m` of the proof that `r(0) < 0` (module docs): a
+/// run from `L0` must fall below `L0 (1 - m)` before its peak, with
+/// `m = max(this, 100 rtol)`, well above the integration error of `L`
+/// (near-balanced loads put peaks 1e-12 L0 of shortening after `L0`).
+const BELOW_OPTIMAL: f64 = 1e-9;
 
 struct Search<'a> {
     plan: &'a SimulationPlan,
@@ -84,7 +88,7 @@ impl Search<'_> {
     }
 
     /// Whether `r(0) < 0` is proved by a run from `L0` stopped where it
-    /// falls below `L0 (1 - BELOW_OPTIMAL)` before its peak (module docs).
+    /// falls below `L0 (1 - m)` before its peak (module docs).
     /// A run that peaks first is the full run and is kept as `r(0)`; a run
     /// with a `t_end` (whose peak is the deepest, not the first) proves
     /// nothing and is run in full.
@@ -93,7 +97,8 @@ impl Search<'_> {
             self.residual_at_zero()?;
             return Ok(false);
         }
-        let floor = self.plan.muscle.optimal_length * (1.0 - BELOW_OPTIMAL);
+        let margin = BELOW_OPTIMAL.max(100.0 * self.plan.solver.rtol);
+        let floor = self.plan.muscle.optimal_length * (1.0 - margin);
         match contraction_above(self.plan, 0.0, false, Some(floor))? {
             Ended::BelowFloor(stats) => {
                 // Counted: the counters describe the work of the search.

@@ -121,7 +121,7 @@ impl<T: Scalar> BandMatrix<T> {
     #[inline]
     pub fn add(&mut self, i: usize, j: usize, value: T) {
         let inside = i < self.n && j < self.n && j + self.lower >= i && j <= i + self.upper;
-        assert!(inside, "entry outside the band");
+        assert!(inside, "entry ({i}, {j}) outside the band");
         let k = i * (self.lower + self.upper + 1) + (j + self.lower - i);
         self.data[k] = self.data[k] + value;
     }
@@ -423,6 +423,11 @@ impl<T: Scalar> BandLu<T> {
         debug_assert!(n >= 3 && self.width == 4);
         let rows = &self.data[..4 * n];
         let (pivots, inv) = (&self.pivots[..n], &self.inv_pivot[..n]);
+        // A successful factorisation pivots each row on itself or the next.
+        debug_assert!(pivots
+            .iter()
+            .enumerate()
+            .all(|(k, &p)| p == k || p == k + 1));
         // Forward: the last row has nothing below it (and pivots on itself).
         for k in 0..n - 1 {
             if pivots[k] != k {

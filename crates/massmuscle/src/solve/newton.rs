@@ -208,6 +208,7 @@ impl NewtonMatrices {
                 // the band rows, with the general closure's arithmetic
                 // (the same bits: the real shift's complex products have a
                 // zero imaginary part).
+                debug_assert_eq!(av.bandwidths(), (1, 1));
                 let s = shift_real;
                 self.lu_real.factor_tridiagonal_rows(|i| {
                     let (v, x) = (av.band_row(i), ax.band_row(i));
