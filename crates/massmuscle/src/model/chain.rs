@@ -797,9 +797,7 @@ impl Chain {
     /// Calls `add(row, col, d_a/d_x, d_a/d_v)` for every contribution of a
     /// segment force to the acceleration of moving mass `row` with respect
     /// to the position and velocity of moving mass `col` (0-based over the
-    /// moving masses). Always inlined, so that `add` is too (as a call per
-    /// entry it cost 3 % of the instructions at N = 64, callgrind).
-    #[inline(always)]
+    /// moving masses).
     fn acceleration_derivatives(
         &self,
         t: f64,

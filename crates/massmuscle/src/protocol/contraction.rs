@@ -127,6 +127,16 @@ pub(crate) enum Ended {
     BelowFloor(SolverStats),
 }
 
+impl Ended {
+    /// The contraction of a run without a floor (which always has one).
+    pub(crate) fn without_floor(self) -> Contraction {
+        match self {
+            Ended::Contraction(c) => *c,
+            Ended::BelowFloor(_) => unreachable!("only a length floor ends a run early"),
+        }
+    }
+}
+
 /// Runs `chain` from the rest state `y0` under `stop` rules: events are the
 /// velocity peak of the free end (a local minimum of `v_N` while it is
 /// negative; terminal unless `t_end` is given, when every peak is a
@@ -139,10 +149,7 @@ pub fn run_contraction(
     epsdot0: f64,
     record: bool,
 ) -> Result<Contraction, SimulationError> {
-    match run_contraction_above(chain, y0, solver, stop, epsdot0, record, None)? {
-        Ended::Contraction(c) => Ok(*c),
-        Ended::BelowFloor(_) => unreachable!("only a length floor ends a run early"),
-    }
+    run_contraction_above(chain, y0, solver, stop, epsdot0, record, None).map(Ended::without_floor)
 }
 
 /// [`run_contraction`], ended early if the muscle shortens to

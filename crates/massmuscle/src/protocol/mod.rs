@@ -113,10 +113,7 @@ pub fn contraction_from_strain(
     strain: f64,
     record: bool,
 ) -> Result<Contraction, SimulationError> {
-    match contraction_above(plan, strain, record, None)? {
-        contraction::Ended::Contraction(c) => Ok(*c),
-        contraction::Ended::BelowFloor(_) => unreachable!("only a length floor ends a run early"),
-    }
+    contraction_above(plan, strain, record, None).map(contraction::Ended::without_floor)
 }
 
 /// [`contraction_from_strain`], ended early if the muscle shortens to

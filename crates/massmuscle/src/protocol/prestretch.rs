@@ -40,18 +40,25 @@ pub const PRESTRETCH_TOLERANCE: f64 = 1e-10;
 /// (near-balanced loads put peaks 1e-12 L0 of shortening after `L0`).
 const BELOW_OPTIMAL: f64 = 1e-9;
 
+/// One full run of the search.
+struct Run {
+    strain: f64,
+    /// `None`: no interior peak.
+    residual: Option<f64>,
+    /// Kept when no trajectory is wanted: the answer is always one of the
+    /// runs (a scan point, Brent's last iterate or the closest point), so
+    /// the final run is looked up, not repeated (the same bits: a run is
+    /// deterministic). Taken by [`Search::contraction`].
+    contraction: Option<Contraction>,
+}
+
 struct Search<'a> {
     plan: &'a SimulationPlan,
     stats: SolverStats,
     integrations: usize,
-    /// Every residual evaluated, in the order a scan that runs `eps = 0`
-    /// first evaluates them (for the closest point, the first of equals).
-    residuals: Vec<(f64, Option<f64>)>,
-    /// Every contraction run so far, by initial strain, kept (`Some`) when
-    /// no trajectory is wanted: the answer is always one of them (a scan
-    /// point, Brent's last iterate or the best point), so the final run is
-    /// looked up, not repeated (the same bits: a run is deterministic).
-    runs: Vec<(f64, Option<Contraction>)>,
+    /// Every full run, in the order a scan that runs `eps = 0` first
+    /// evaluates them (for the closest point, the first of equals).
+    runs: Vec<Run>,
     /// Whether the answer must carry its trajectory.
     record: bool,
 }
@@ -69,20 +76,24 @@ impl Search<'_> {
         self.integrations += 1;
         let r = (c.peak.interior && c.peak.velocity < 0.0)
             .then(|| c.peak.length / self.plan.muscle.optimal_length - 1.0);
-        self.runs.push((strain, (!self.record).then_some(c)));
+        let run = Run {
+            strain,
+            residual: r,
+            contraction: (!self.record).then_some(c),
+        };
         if strain == 0.0 {
             // Run late (see the module docs), but first in the order.
-            self.residuals.insert(0, (strain, r));
+            self.runs.insert(0, run);
         } else {
-            self.residuals.push((strain, r));
+            self.runs.push(run);
         }
         r
     }
 
     /// The residual at `eps = 0`, run once when first asked for.
     fn residual_at_zero(&mut self) -> Result<Option<f64>, SimulationError> {
-        match self.residuals.first() {
-            Some(&(0.0, r)) => Ok(r),
+        match self.runs.first() {
+            Some(run) if run.strain == 0.0 => Ok(run.residual),
             _ => self.residual(0.0),
         }
     }
@@ -118,10 +129,10 @@ impl Search<'_> {
     fn closest(&mut self) -> Result<Option<(f64, f64)>, SimulationError> {
         self.residual_at_zero()?;
         let mut best: Option<(f64, f64)> = None;
-        for &(strain, r) in &self.residuals {
-            if let Some(r) = r {
+        for run in &self.runs {
+            if let Some(r) = run.residual {
                 if best.is_none_or(|(b, _)| r.abs() < b) {
-                    best = Some((r.abs(), strain));
+                    best = Some((r.abs(), run.strain));
                 }
             }
         }
@@ -134,9 +145,9 @@ impl Search<'_> {
     /// solver counts describe the search and are the same with or without a
     /// trajectory (the CLI's `--json` and Python's `simulate` agree).
     fn contraction(&mut self, strain: f64) -> Result<Contraction, SimulationError> {
-        let earlier = self.runs.iter_mut().find(|(e, _)| *e == strain);
+        let earlier = self.runs.iter_mut().find(|run| run.strain == strain);
         let searched = earlier.is_some();
-        if let Some(c) = earlier.and_then(|(_, c)| c.take()) {
+        if let Some(c) = earlier.and_then(|run| run.contraction.take()) {
             return Ok(c);
         }
         let c = contraction_from_strain(self.plan, strain, self.record)?;
@@ -154,7 +165,6 @@ pub fn auto_prestretch(plan: &SimulationPlan, record: bool) -> Result<Outcome, S
         plan,
         stats: SolverStats::default(),
         integrations: 0,
-        residuals: Vec::new(),
         runs: Vec::new(),
         record,
     };
@@ -323,7 +333,6 @@ mod tests {
                 plan: &p,
                 stats: SolverStats::default(),
                 integrations: 0,
-                residuals: Vec::new(),
                 runs: Vec::new(),
                 record: false,
             };

@@ -243,6 +243,29 @@ impl Tableau {
     }
 }
 
+/// `out = a + b` element by element (a stage's state `y + z_k`).
+#[inline]
+fn sum_into(out: &mut [f64], a: &[f64], b: &[f64]) {
+    for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
+        *o = x + y;
+    }
+}
+
+/// The first `n` entries of three stage vectors, as slices of one length
+/// (so that indexing them in a loop to `n` needs no bounds checks).
+#[inline]
+fn stages(v: &[Vec<f64>; 3], n: usize) -> [&[f64]; 3] {
+    let [a, b, c] = v;
+    [&a[..n], &b[..n], &c[..n]]
+}
+
+/// [`stages`], mutable.
+#[inline]
+fn stages_mut(v: &mut [Vec<f64>; 3], n: usize) -> [&mut [f64]; 3] {
+    let [a, b, c] = v;
+    [&mut a[..n], &mut b[..n], &mut c[..n]]
+}
+
 /// Rms norm of `v / scale`.
 #[inline]
 fn scaled_rms(v: &[f64], scale: &[f64]) -> f64 {
@@ -580,9 +603,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
 
     fn eval_rhs(&mut self, t: f64, which: usize) -> Result<(), DomainError> {
         // f at y + z[which] into fz[which]
-        for ((s, y), z) in self.scratch.iter_mut().zip(&self.y).zip(&self.z[which]) {
-            *s = y + z;
-        }
+        sum_into(&mut self.scratch, &self.y, &self.z[which]);
         self.stats.rhs_evals += 1;
         self.sys.rhs(t, &self.scratch, &mut self.fz[which])
     }
@@ -708,10 +729,8 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
                 .for_each(|z| z.iter_mut().for_each(|x| *x = 0.0));
         }
         let n = self.n;
-        let [z0, z1, z2] = &self.z;
-        let (z0, z1, z2) = (&z0[..n], &z1[..n], &z2[..n]);
-        let [w0, w1, w2] = &mut self.w;
-        let (w0, w1, w2) = (&mut w0[..n], &mut w1[..n], &mut w2[..n]);
+        let [z0, z1, z2] = stages(&self.z, n);
+        let [w0, w1, w2] = stages_mut(&mut self.w, n);
         for i in 0..n {
             let zi = [z0[i], z1[i], z2[i]];
             let ti = &tab.ti;
@@ -753,10 +772,8 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             let (g, a, b) = (tab.gamma / h, tab.alpha / h, tab.beta / h);
             {
                 let n = self.n;
-                let [f0, f1, f2] = &self.fz;
-                let (f0, f1, f2) = (&f0[..n], &f1[..n], &f2[..n]);
-                let [w0, w1, w2] = &self.w;
-                let (w0, w1, w2) = (&w0[..n], &w1[..n], &w2[..n]);
+                let [f0, f1, f2] = stages(&self.fz, n);
+                let [w0, w1, w2] = stages(&self.w, n);
                 let (dw_real, dw_complex) = (&mut self.dw_real[..n], &mut self.dw_complex[..n]);
                 for i in 0..n {
                     let f = [f0[i], f1[i], f2[i]];
@@ -779,10 +796,8 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             let mut sum = 0.0;
             {
                 let n = self.n;
-                let [w0, w1, w2] = &mut self.w;
-                let (w0, w1, w2) = (&mut w0[..n], &mut w1[..n], &mut w2[..n]);
-                let [z0, z1, z2] = &mut self.z;
-                let (z0, z1, z2) = (&mut z0[..n], &mut z1[..n], &mut z2[..n]);
+                let [w0, w1, w2] = stages_mut(&mut self.w, n);
+                let [z0, z1, z2] = stages_mut(&mut self.z, n);
                 let (dw_real, dw_complex) = (&self.dw_real[..n], &self.dw_complex[..n]);
                 let scal = &self.scal[..n];
                 let t = &tab.t;
@@ -888,9 +903,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             self.quad_g0_valid = true;
         }
         for k in 0..3 {
-            for i in 0..self.n {
-                self.scratch[i] = self.y[i] + self.z[k][i];
-            }
+            sum_into(&mut self.scratch, &self.y, &self.z[k]);
             self.sys.quadrature(
                 self.t + tab.c[k] * h,
                 &self.scratch,
@@ -978,8 +991,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
     fn estimate_error(&mut self, h: f64) -> f64 {
         let dd = self.tab.dd;
         let n = self.n;
-        let [z0, z1, z2] = &self.z;
-        let (z0, z1, z2) = (&z0[..n], &z1[..n], &z2[..n]);
+        let [z0, z1, z2] = stages(&self.z, n);
         let (f0, dw) = (&self.f0[..n], &mut self.dw_real[..n]);
         for i in 0..n {
             let f2 = (dd[0] * z0[i] + dd[1] * z1[i] + dd[2] * z2[i]) / h;
@@ -1013,9 +1025,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             // Radau weights b_k = a_3k: the same formula as for y, so the
             // quadratures are of order 5 too.
             for k in 0..3 {
-                for i in 0..self.n {
-                    self.scratch[i] = self.y[i] + self.z[k][i];
-                }
+                sum_into(&mut self.scratch, &self.y, &self.z[k]);
                 self.sys
                     .quadrature(self.t + tab.c[k] * h, &self.scratch, &mut self.quad_buf);
                 for (q, g) in self.quad.iter_mut().zip(&self.quad_buf) {
@@ -1026,8 +1036,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
 
         let (c1, c2) = (tab.c[0], tab.c[1]);
         let n = self.n;
-        let [zs1, zs2, zs3] = &self.z;
-        let (zs1, zs2, zs3) = (&zs1[..n], &zs2[..n], &zs3[..n]);
+        let [zs1, zs2, zs3] = stages(&self.z, n);
         let [k0, k1, k2, k3] = &mut self.cont;
         let (k0, k1, k2, k3) = (&mut k0[..n], &mut k1[..n], &mut k2[..n], &mut k3[..n]);
         let y = &mut self.y[..n];
