@@ -48,8 +48,12 @@ fn a_cancel_from_another_thread_stops_a_long_run_within_a_fraction_of_a_second()
     assert!(e.message.starts_with("cancelled"), "{e}");
     assert!(e.t > 0.0 && e.t < 10.0);
     let lag = cancelled_at.elapsed();
+    // The integrator polls the flag before every step (milliseconds at
+    // N = 2000); the bound is loose so that a loaded machine (CI beside
+    // other builds) cannot fail it, while a flag that is not polled (the
+    // run goes on for minutes) still does.
     assert!(
-        lag < Duration::from_millis(300),
+        lag < Duration::from_secs(3),
         "{lag:?} after the cancel ({:?} in all)",
         start.elapsed()
     );

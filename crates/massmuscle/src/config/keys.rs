@@ -195,7 +195,7 @@ macro_rules! simulation_keys {
             kind: $kind:expr,
             unit: $unit:literal,
             default: $default:literal,
-            range: $range:literal,
+            range: $range:expr,
             group: $group:literal $(,)?
         }
     ),+ $(,)?) => {
@@ -273,31 +273,12 @@ macro_rules! simulation_keys {
 /// over a file) replaces the earlier one's choice.
 pub const EXCLUSIVE: &[(&str, &str)] = &[("scale", "mass")];
 
-/// The numeric bounds (inclusive) of the keys whose checks sit beside the
-/// model rather than in [`resolve`](SimulationConfig::resolve)'s
-/// one-liners; each key's `range` text above states the same numbers (a
-/// test checks it). They keep the model and the solver where they are
-/// meaningful: e.g. a curvature of 1e-9 made every step fail for two
-/// minutes, an epsdot0 of -1e308 overflowed the inertia number.
+/// The numeric bounds (inclusive) of the keys: the model's parameters
+/// (typed, with their range texts, in [`crate::model::bounds`]) and the
+/// solver's, whose checks sit in [`resolve`](SimulationConfig::resolve);
+/// each key's `range` text states the same numbers (a test checks it).
 pub mod bounds {
-    /// `epsdot0`, 1/s.
-    pub const EPSDOT0: (f64, f64) = (-1000.0, -0.01);
-    /// `curvature`.
-    pub const CURVATURE: (f64, f64) = (0.01, 10.0);
-    /// `scale` (and the scale factor that `mass` gives).
-    pub const SCALE: (f64, f64) = (1e-3, 1e3);
-    /// `optimal-length`, m.
-    pub const OPTIMAL_LENGTH: (f64, f64) = (1e-4, 10.0);
-    /// `area`, m^2.
-    pub const AREA: (f64, f64) = (1e-9, 1.0);
-    /// `density`, kg/m^3.
-    pub const DENSITY: (f64, f64) = (1e-3, 1e5);
-    /// `max-stress`, Pa.
-    pub const MAX_STRESS: (f64, f64) = (1.0, 1e8);
-    /// `masses`.
-    pub const MASSES: (usize, usize) = (2, 100_000);
-    /// `load`, F0.
-    pub const LOAD: (f64, f64) = (0.0, 100.0);
+    pub use crate::model::bounds::*;
     /// `t-end` and `time-limit` (upper bound), s.
     pub const TIME: f64 = 1e5;
     /// `max-steps`.
@@ -348,57 +329,57 @@ simulation_keys! {
     /// Custom maximum unloaded strain rate; overrides the preset's.
     epsdot0: f64 {
         name: "epsdot0", kind: KeyKind::Float, unit: "1/s",
-        default: "the preset's", range: "-1000 <= epsdot0 <= -0.01 s^-1 (a shortening rate), e.g. -10", group: "Muscle",
+        default: "the preset's", range: bounds::EPSDOT0.range, group: "Muscle",
     },
     /// Custom force-velocity curvature k; overrides the preset's.
     curvature: f64 {
         name: "curvature", kind: KeyKind::Float, unit: "1",
-        default: "the preset's", range: "0.01 <= curvature <= 10, e.g. 0.29", group: "Muscle",
+        default: "the preset's", range: bounds::CURVATURE.range, group: "Muscle",
     },
     /// Activation q of every segment (the level of a constant excitation; the default excitation-max otherwise).
     activation: f64 {
         name: "activation", kind: KeyKind::Float, unit: "1",
-        default: "1", range: "0 < activation <= 1", group: "Muscle",
+        default: "1", range: bounds::ACTIVATION_RANGE, group: "Muscle",
     },
     /// Linear scale factor of the base muscle (1 = the rat plantaris, 1.05 g; 25 = 16.33 kg).
     scale: f64 {
         name: "scale", kind: KeyKind::Float, unit: "1",
-        default: "1", range: "0.001 <= scale <= 1000 (not with mass)", group: "Muscle",
+        default: "1", range: bounds::SCALE.range, group: "Muscle",
     },
     /// Muscle mass; solves for the scale factor (instead of scale).
     mass: f64 {
         name: "mass", kind: KeyKind::Float, unit: "kg",
-        default: "from scale", range: "a mass in kg whose scale factor (mass / base mass)^(1/3) is in [0.001, 1000] (1.05e-12 to 1.05e6 kg for the default base muscle; not with scale)", group: "Muscle",
+        default: "from scale", range: bounds::MASS_RANGE, group: "Muscle",
     },
     /// Optimal length L0 of the base muscle (before scaling).
     optimal_length: f64 {
         name: "optimal-length", kind: KeyKind::Float, unit: "m",
-        default: "0.034", range: "1e-4 <= optimal-length <= 10 m", group: "Muscle",
+        default: "0.034", range: bounds::OPTIMAL_LENGTH.range, group: "Muscle",
     },
     /// Cross-sectional area of the base muscle (before scaling).
     area: f64 {
         name: "area", kind: KeyKind::Float, unit: "m^2",
-        default: "29e-6", range: "1e-9 <= area <= 1 m^2", group: "Muscle",
+        default: "29e-6", range: bounds::AREA.range, group: "Muscle",
     },
     /// Density of muscle tissue.
     density: f64 {
         name: "density", kind: KeyKind::Float, unit: "kg/m^3",
-        default: "1060", range: "1e-3 <= density <= 1e5 kg/m^3 (the low end for the massless limit)", group: "Muscle",
+        default: "1060", range: bounds::DENSITY.range, group: "Muscle",
     },
     /// Maximum isometric stress sigma0 (F0 = sigma0 A).
     max_stress: f64 {
         name: "max-stress", kind: KeyKind::Float, unit: "Pa",
-        default: "200e3", range: "1 <= max-stress <= 1e8 Pa", group: "Muscle",
+        default: "200e3", range: bounds::MAX_STRESS.range, group: "Muscle",
     },
     /// Number of point masses N, the fixed one included.
     masses: usize {
         name: "masses", kind: KeyKind::Integer, unit: "1",
-        default: "16", range: "an integer from 2 to 100000 (the fixed mass counts)", group: "Muscle",
+        default: "16", range: bounds::MASSES.range, group: "Muscle",
     },
     /// External force on the free end as a fraction of F0.
     load: f64 {
         name: "load", kind: KeyKind::Float, unit: "F0",
-        default: "0.01", range: "0 <= load <= 100 (a fraction of F0), e.g. 0.01", group: "Muscle",
+        default: "0.01", range: bounds::LOAD.range, group: "Muscle",
     },
     // ---- curve constants
     /// Skewness w of Otten's active force-length curve.
@@ -659,14 +640,17 @@ mod tests {
                 assert!(states(range, x), "{name}: {range} lacks {x}");
             }
         };
-        f("epsdot0", bounds::EPSDOT0);
-        f("curvature", bounds::CURVATURE);
-        f("scale", bounds::SCALE);
-        f("optimal-length", bounds::OPTIMAL_LENGTH);
-        f("area", bounds::AREA);
-        f("density", bounds::DENSITY);
-        f("max-stress", bounds::MAX_STRESS);
-        f("load", bounds::LOAD);
+        f("epsdot0", (bounds::EPSDOT0.lo, bounds::EPSDOT0.hi));
+        f("curvature", (bounds::CURVATURE.lo, bounds::CURVATURE.hi));
+        f("scale", (bounds::SCALE.lo, bounds::SCALE.hi));
+        f(
+            "optimal-length",
+            (bounds::OPTIMAL_LENGTH.lo, bounds::OPTIMAL_LENGTH.hi),
+        );
+        f("area", (bounds::AREA.lo, bounds::AREA.hi));
+        f("density", (bounds::DENSITY.lo, bounds::DENSITY.hi));
+        f("max-stress", (bounds::MAX_STRESS.lo, bounds::MAX_STRESS.hi));
+        f("load", (bounds::LOAD.lo, bounds::LOAD.hi));
         f("rtol", bounds::RTOL);
         f("atol", bounds::ATOL);
         let u = |name: &str, (lo, hi): (usize, usize)| {
@@ -676,7 +660,7 @@ mod tests {
                 "{name}: {range}"
             );
         };
-        u("masses", bounds::MASSES);
+        u("masses", (bounds::MASSES.lo, bounds::MASSES.hi));
         u("max-steps", bounds::MAX_STEPS);
         for name in ["t-end", "time-limit"] {
             assert!(states(key(name).unwrap().range, bounds::TIME), "{name}");

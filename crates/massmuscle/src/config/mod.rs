@@ -8,8 +8,10 @@ pub mod keys;
 pub use keys::{key, KeyKind, KeySpec, SimulationConfig, KEYS};
 
 use crate::error::ConfigError;
+use crate::model::curves::{ActiveForceLength, PassiveForceLength};
 use crate::model::drive::{ActivationDynamics, Excitation, ACTIVATION_BETA, ACTIVATION_TIME};
 use crate::model::ends::StrainPath;
+use crate::model::laws::{ForceLengthLaw, PassiveLaw};
 use crate::model::muscle::{BaseMuscle, Fibre, FibreKind, MuscleSpec, Profiles, BASE_MUSCLE};
 use keys::range_error;
 use serde::{Deserialize, Serialize};
@@ -815,21 +817,23 @@ impl SimulationConfig {
                 Err(range_error(name, v))
             }
         };
-        let fa = m.active_curve;
-        m.active_curve.skewness = check("skewness", self.skewness, fa.skewness, &|x| {
+        let mut fa = ActiveForceLength::default();
+        fa.skewness = check("skewness", self.skewness, fa.skewness, &|x| {
             x > 0.0 && x <= 10.0
         })?;
-        m.active_curve.roundness = check("roundness", self.roundness, fa.roundness, &|x| {
+        fa.roundness = check("roundness", self.roundness, fa.roundness, &|x| {
             x > 1.0 && x <= 20.0
         })?;
-        m.active_curve.width = check("width", self.width, fa.width, &|x| x > 0.0 && x <= 10.0)?;
-        let fp = m.passive_curve;
-        m.passive_curve.c1 = check("passive-c1", self.passive_c1, fp.c1, &|x| {
+        fa.width = check("width", self.width, fa.width, &|x| x > 0.0 && x <= 10.0)?;
+        m.active_curve = ForceLengthLaw::Otten(fa);
+        let mut fp = PassiveForceLength::default();
+        fp.c1 = check("passive-c1", self.passive_c1, fp.c1, &|x| {
             (-100.0..=10.0).contains(&x)
         })?;
-        m.passive_curve.c2 = check("passive-c2", self.passive_c2, fp.c2, &|x| {
+        fp.c2 = check("passive-c2", self.passive_c2, fp.c2, &|x| {
             x > 0.0 && x <= 100.0
         })?;
+        m.passive_curve = PassiveLaw::Exponential(fp);
         m.eccentric_plateau = check(
             "eccentric-plateau",
             self.eccentric_plateau,
@@ -1097,11 +1101,11 @@ impl SimulationPlan {
             max_stress: Some(m.max_stress),
             masses: Some(m.masses),
             load: Some(m.load),
-            skewness: Some(m.active_curve.skewness),
-            roundness: Some(m.active_curve.roundness),
-            width: Some(m.active_curve.width),
-            passive_c1: Some(m.passive_curve.c1),
-            passive_c2: Some(m.passive_curve.c2),
+            skewness: m.active_curve.otten().map(|c| c.skewness),
+            roundness: m.active_curve.otten().map(|c| c.roundness),
+            width: m.active_curve.otten().map(|c| c.width),
+            passive_c1: m.passive_curve.exponential().map(|c| c.c1),
+            passive_c2: m.passive_curve.exponential().map(|c| c.c2),
             eccentric_plateau: Some(m.eccentric_plateau),
             eccentric_gain: Some(m.eccentric_gain),
             eccentric_slope: Some(m.eccentric_slope),

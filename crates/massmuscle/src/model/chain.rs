@@ -17,10 +17,9 @@
 //! (positive pulls neighbouring masses together); the external force `Fe`
 //! pulls the free end away from the fixed one.
 
-use super::curves::{ActiveForceLength, PassiveForceLength};
 use super::drive::{ActivationDynamics, Piece};
 use super::ends::{EndCondition, MotionPiece};
-use super::laws::SegmentLaw;
+use super::laws::{ForceLengthLaw, PassiveLaw, SegmentLaw};
 use super::muscle::MuscleSpec;
 use crate::solve::{BandMatrix, Bandwidth, DomainError, OdeSystem};
 use std::cell::{Cell, RefCell};
@@ -104,8 +103,8 @@ pub struct Chain {
     point_masses: Vec<f64>,
     /// `1 / m` of each moving mass (index p - 1 for point p).
     inv_mass: Vec<f64>,
-    active_curve: ActiveForceLength,
-    passive_curve: PassiveForceLength,
+    active_curve: ForceLengthLaw,
+    passive_curve: PassiveLaw,
     /// The excitation on the current interval between breakpoints, set by
     /// the protocol's event loop ([`Chain::enter_piece`]).
     piece: Cell<Piece>,
@@ -204,7 +203,7 @@ impl Chain {
         let uniform_law = segments[1..]
             .iter()
             .all(|s| *s == segments[0])
-            .then_some(segments[0]);
+            .then(|| segments[0].clone());
         let uniform_inv_mass = inv_mass[1..]
             .iter()
             .all(|&m| m == inv_mass[0])
@@ -242,8 +241,8 @@ impl Chain {
             uniform_inv_mass,
             point_masses,
             inv_mass,
-            active_curve: spec.active_curve,
-            passive_curve: spec.passive_curve,
+            active_curve: spec.active_curve.clone(),
+            passive_curve: spec.passive_curve.clone(),
             kink_band: KINK_BAND_RELATIVE * spec.fibre.epsdot0.abs(),
             energy_accounting: true,
             piece: Cell::new(piece),
@@ -740,12 +739,12 @@ impl Chain {
     /// The right-hand side with the segment laws and inverse masses given
     /// by index (see [`OdeSystem::rhs`]).
     #[inline(always)]
-    fn rhs_with(
-        &self,
+    fn rhs_with<'a>(
+        &'a self,
         t: f64,
         y: &[f64],
         dy: &mut [f64],
-        law: impl Fn(usize) -> SegmentLaw,
+        law: impl Fn(usize) -> &'a SegmentLaw,
         inv_mass: impl Fn(usize) -> f64,
         mut keep: Option<&mut [(f64, f64)]>,
     ) -> Result<(), DomainError> {
@@ -765,7 +764,7 @@ impl Chain {
             a = (xb, vb);
             let (strain, rate) = ((xb - xa - l0) / l0, (vb - va) / l0);
             self.check_segment(t, i, strain)?;
-            let (sf, fa) = self.force_and_length_factor(&law(i), strain, rate, act);
+            let (sf, fa) = self.force_and_length_factor(law(i), strain, rate, act);
             if let Some(slopes) = keep.as_deref_mut() {
                 slopes[i] = (sf.d_strain, self.rate_slope(i, &sf, fa, rate, act));
             }
@@ -898,11 +897,8 @@ impl OdeSystem for Chain {
             // A homogeneous chain: one law and one mass for all, held in
             // registers through the loop (per-segment lookups cost 6 %
             // more instructions at N = 1024, callgrind).
-            (Some(law), Some(inv_m)) => {
-                let law = *law;
-                self.rhs_with(t, y, dy, |_| law, |_| inv_m, None)
-            }
-            _ => self.rhs_with(t, y, dy, |i| self.segments[i], |k| self.inv_mass[k], None),
+            (Some(law), Some(inv_m)) => self.rhs_with(t, y, dy, |_| law, |_| inv_m, None),
+            _ => self.rhs_with(t, y, dy, |i| &self.segments[i], |k| self.inv_mass[k], None),
         }
     }
 
@@ -914,11 +910,15 @@ impl OdeSystem for Chain {
         kept.slopes.resize(self.moving, (0.0, 0.0));
         let slopes = Some(&mut kept.slopes[..]);
         match (&self.uniform_law, self.uniform_inv_mass) {
-            (Some(law), Some(inv_m)) => {
-                let law = *law;
-                self.rhs_with(t, y, dy, |_| law, |_| inv_m, slopes)
-            }
-            _ => self.rhs_with(t, y, dy, |i| self.segments[i], |k| self.inv_mass[k], slopes),
+            (Some(law), Some(inv_m)) => self.rhs_with(t, y, dy, |_| law, |_| inv_m, slopes),
+            _ => self.rhs_with(
+                t,
+                y,
+                dy,
+                |i| &self.segments[i],
+                |k| self.inv_mass[k],
+                slopes,
+            ),
         }?;
         kept.y.clear();
         kept.y.extend_from_slice(y);

@@ -2,7 +2,10 @@
 //! (docs/model.md section 3), each with its analytic first derivative.
 //!
 //! All curves are dimensionless: strains `eps` are `(l - l0) / l0`, strain
-//! rates `epsdot` are in s^-1 and negative when shortening.
+//! rates `epsdot` are in s^-1 and negative when shortening. Each implements
+//! the one [`Curve`] interface.
+
+use super::curve::Curve;
 
 /// Otten's active force-strain curve
 /// `Fa(eps) = exp(-|((eps + 1)^w - 1) / s|^r)`.
@@ -180,6 +183,49 @@ impl PassiveForceLength {
     #[inline]
     pub fn energy(&self, eps: f64) -> f64 {
         self.value(eps) / self.c2
+    }
+}
+
+impl Curve for ActiveForceLength {
+    fn name(&self) -> &str {
+        "otten-force-length"
+    }
+    #[inline]
+    fn eval(&self, eps: f64) -> (f64, f64) {
+        ActiveForceLength::eval(self, eps)
+    }
+    /// A positive segment length: `eps > -1`.
+    fn domain(&self) -> (f64, f64) {
+        (-1.0, f64::INFINITY)
+    }
+}
+
+impl Curve for ForceVelocity {
+    fn name(&self) -> &str {
+        "hill-force-velocity"
+    }
+    #[inline]
+    fn eval(&self, epsdot: f64) -> (f64, f64) {
+        ForceVelocity::eval(self, epsdot)
+    }
+    fn kink_mean_slope(&self) -> Option<f64> {
+        Some(ForceVelocity::kink_mean_slope(self))
+    }
+}
+
+impl Curve for PassiveForceLength {
+    fn name(&self) -> &str {
+        "exponential-passive"
+    }
+    #[inline]
+    fn eval(&self, eps: f64) -> (f64, f64) {
+        PassiveForceLength::eval(self, eps)
+    }
+    fn integral(&self, eps: f64) -> Option<f64> {
+        Some(self.energy(eps))
+    }
+    fn domain(&self) -> (f64, f64) {
+        (-1.0, f64::INFINITY)
     }
 }
 

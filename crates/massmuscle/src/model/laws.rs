@@ -1,14 +1,171 @@
-//! Per-segment laws (docs/model.md sections 3, 8 and 10): the force-velocity
-//! law of a segment (one fibre type, or a fast/slow mix of two contractile
-//! elements in parallel), its maximum isometric force, activation weight
-//! and parallel damping. The force-length curves are shared by every
-//! segment and live in the chain.
+//! The laws of the segments (docs/model.md sections 3, 8 and 10), each a
+//! [`Curve`]: the active force-length law and the passive law every
+//! segment shares, and per segment the force-velocity law (one fibre type,
+//! a fast/slow mix of two contractile elements in parallel, or any other
+//! curve), its maximum isometric force, activation weight and parallel
+//! damping. Each law is an enum over the built-in curves (statically
+//! dispatched) and a [`SharedCurve`] for laws added through the public API;
+//! the chain only calls the [`Curve`] interface.
 
-use super::curves::ForceVelocity;
+use super::curve::{Curve, SharedCurve};
+use super::curves::{ActiveForceLength, ForceVelocity, PassiveForceLength};
 use serde::Serialize;
 
-/// The force-velocity law of one segment.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+/// The active force-length law shared by every segment (of strain).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum ForceLengthLaw {
+    /// Otten's curve (the study's).
+    Otten(ActiveForceLength),
+    /// Any other curve.
+    Custom(SharedCurve),
+}
+
+impl Default for ForceLengthLaw {
+    fn default() -> Self {
+        Self::Otten(ActiveForceLength::default())
+    }
+}
+
+impl ForceLengthLaw {
+    /// Otten's parameters, if this is Otten's curve.
+    pub fn otten(&self) -> Option<&ActiveForceLength> {
+        match self {
+            Self::Otten(c) => Some(c),
+            Self::Custom(_) => None,
+        }
+    }
+}
+
+impl ForceLengthLaw {
+    /// Value and slope at strain `eps` (see [`Curve::eval`]).
+    #[inline(always)]
+    pub fn eval(&self, eps: f64) -> (f64, f64) {
+        match self {
+            Self::Otten(c) => c.eval(eps),
+            Self::Custom(c) => c.eval(eps),
+        }
+    }
+
+    /// Value at strain `eps`.
+    #[inline(always)]
+    pub fn value(&self, eps: f64) -> f64 {
+        match self {
+            Self::Otten(c) => c.value(eps),
+            Self::Custom(c) => c.value(eps),
+        }
+    }
+}
+
+impl Curve for ForceLengthLaw {
+    fn name(&self) -> &str {
+        match self {
+            Self::Otten(c) => Curve::name(c),
+            Self::Custom(c) => c.name(),
+        }
+    }
+    #[inline(always)]
+    fn eval(&self, eps: f64) -> (f64, f64) {
+        ForceLengthLaw::eval(self, eps)
+    }
+    #[inline(always)]
+    fn value(&self, eps: f64) -> f64 {
+        ForceLengthLaw::value(self, eps)
+    }
+    fn domain(&self) -> (f64, f64) {
+        match self {
+            Self::Otten(c) => Curve::domain(c),
+            Self::Custom(c) => c.domain(),
+        }
+    }
+}
+
+/// The passive (parallel elastic) law shared by every segment (of strain);
+/// its integral is the stored elastic energy per `F0 l0`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum PassiveLaw {
+    /// The study's exponential curve.
+    Exponential(PassiveForceLength),
+    /// Any other curve (it must provide [`Curve::integral`] for the energy
+    /// terms).
+    Custom(SharedCurve),
+}
+
+impl Default for PassiveLaw {
+    fn default() -> Self {
+        Self::Exponential(PassiveForceLength::default())
+    }
+}
+
+impl PassiveLaw {
+    /// The exponential curve's constants, if this is it.
+    pub fn exponential(&self) -> Option<&PassiveForceLength> {
+        match self {
+            Self::Exponential(c) => Some(c),
+            Self::Custom(_) => None,
+        }
+    }
+
+    /// The stored elastic energy per `F0 l0` at strain `eps`, up to a
+    /// constant (NaN if a custom curve has no integral).
+    #[inline]
+    pub fn energy(&self, eps: f64) -> f64 {
+        self.integral(eps).unwrap_or(f64::NAN)
+    }
+}
+
+impl PassiveLaw {
+    /// Value and slope at strain `eps` (see [`Curve::eval`]).
+    #[inline(always)]
+    pub fn eval(&self, eps: f64) -> (f64, f64) {
+        match self {
+            Self::Exponential(c) => c.eval(eps),
+            Self::Custom(c) => c.eval(eps),
+        }
+    }
+
+    /// Value at strain `eps`.
+    #[inline(always)]
+    pub fn value(&self, eps: f64) -> f64 {
+        match self {
+            Self::Exponential(c) => c.value(eps),
+            Self::Custom(c) => c.value(eps),
+        }
+    }
+}
+
+impl Curve for PassiveLaw {
+    fn name(&self) -> &str {
+        match self {
+            Self::Exponential(c) => Curve::name(c),
+            Self::Custom(c) => c.name(),
+        }
+    }
+    #[inline(always)]
+    fn eval(&self, eps: f64) -> (f64, f64) {
+        PassiveLaw::eval(self, eps)
+    }
+    #[inline(always)]
+    fn value(&self, eps: f64) -> f64 {
+        PassiveLaw::value(self, eps)
+    }
+    fn integral(&self, eps: f64) -> Option<f64> {
+        match self {
+            Self::Exponential(c) => Some(c.energy(eps)),
+            Self::Custom(c) => c.integral(eps),
+        }
+    }
+    fn domain(&self) -> (f64, f64) {
+        match self {
+            Self::Exponential(c) => Curve::domain(c),
+            Self::Custom(c) => c.domain(),
+        }
+    }
+}
+
+/// The force-velocity law of one segment (of strain rate, 1/s).
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum ForceVelocityLaw {
     /// A homogeneous segment.
@@ -22,6 +179,15 @@ pub enum ForceVelocityLaw {
         slow: ForceVelocity,
         /// Fraction of fast fibres, in [0, 1].
         fast_fraction: f64,
+    },
+    /// Any other curve of the strain rate, with the maximum unloaded
+    /// strain rate it is normalised by (s^-1, negative; it scales the
+    /// tolerances, the kink band and the metabolic rate).
+    Custom {
+        /// The curve.
+        curve: SharedCurve,
+        /// Its maximum unloaded strain rate, s^-1.
+        epsdot0: f64,
     },
 }
 
@@ -40,6 +206,7 @@ impl ForceVelocityLaw {
                 let (vs, ds) = slow.eval(rate);
                 (phi * vf + (1.0 - phi) * vs, phi * df + (1.0 - phi) * ds)
             }
+            Self::Custom { curve, .. } => curve.eval(rate),
         }
     }
 
@@ -54,6 +221,10 @@ impl ForceVelocityLaw {
                 slow,
                 fast_fraction: phi,
             } => phi * fast.kink_mean_slope() + (1.0 - phi) * slow.kink_mean_slope(),
+            // A smooth curve's slope at rest is its own mean.
+            Self::Custom { curve, .. } => {
+                curve.kink_mean_slope().unwrap_or_else(|| curve.eval(0.0).1)
+            }
         }
     }
 
@@ -67,6 +238,7 @@ impl ForceVelocityLaw {
                 slow,
                 fast_fraction: phi,
             } => phi * fast.epsdot0 + (1.0 - phi) * slow.epsdot0,
+            Self::Custom { epsdot0, .. } => *epsdot0,
         }
     }
 
@@ -75,12 +247,20 @@ impl ForceVelocityLaw {
     pub fn inverse_shortening(&self, target: f64) -> f64 {
         match self {
             Self::Single(fv) => fv.inverse_shortening(target),
-            Self::Mix { .. } => {
-                // No closed form for a sum of hyperbolas: bracket and refine.
+            Self::Mix { .. } | Self::Custom { .. } => {
+                // No closed form (a sum of hyperbolas, or any curve
+                // decreasing on the shortening branch): bracket and refine.
                 let g = |r: f64| self.eval(r).0 - target;
                 let mut lo = self.epsdot0();
-                while g(lo) > 0.0 {
+                // A curve that never falls to `target` has no such rate.
+                for _ in 0..64 {
+                    if g(lo) <= 0.0 {
+                        break;
+                    }
                     lo *= 2.0;
+                }
+                if !(g(lo) <= 0.0 && g(0.0) >= 0.0) {
+                    return f64::NAN;
                 }
                 crate::solve::events::brent_root(g, lo, 0.0, g(lo), g(0.0), 1e-15 * lo.abs(), 200)
             }
@@ -116,12 +296,33 @@ impl ForceVelocityLaw {
                 slow,
                 fast_fraction: phi,
             } => phi * metabolic_rate_of(fast, rate) + (1.0 - phi) * metabolic_rate_of(slow, rate),
+            Self::Custom { epsdot0, .. } => {
+                let v = (rate / epsdot0).clamp(0.0, 1.0);
+                epsdot0.abs() * metabolic_cost(v)
+            }
         }
     }
 }
 
+impl Curve for ForceVelocityLaw {
+    fn name(&self) -> &str {
+        match self {
+            Self::Single(fv) => Curve::name(fv),
+            Self::Mix { .. } => "fast-slow-mix",
+            Self::Custom { curve, .. } => curve.name(),
+        }
+    }
+    #[inline(always)]
+    fn eval(&self, rate: f64) -> (f64, f64) {
+        ForceVelocityLaw::eval(self, rate)
+    }
+    fn kink_mean_slope(&self) -> Option<f64> {
+        Some(ForceVelocityLaw::kink_mean_slope(self))
+    }
+}
+
 /// Everything that differs between segments.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SegmentLaw {
     /// Maximum isometric force `F0_n = sigma0 A alpha_n`, N.
     pub f0: f64,

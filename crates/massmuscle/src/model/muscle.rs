@@ -1,13 +1,12 @@
 //! Fibre types, the base muscle (rat plantaris) and its geometric scaling,
 //! resolved into one validated [`MuscleSpec`] in SI units.
 
-use super::curves::{
-    ActiveForceLength, ForceVelocity, PassiveForceLength, ECCENTRIC_GAIN, ECCENTRIC_PLATEAU,
-    ECCENTRIC_SLOPE,
-};
+use super::bounds;
+use super::curve::SharedCurve;
+use super::curves::{ForceVelocity, ECCENTRIC_GAIN, ECCENTRIC_PLATEAU, ECCENTRIC_SLOPE};
 use super::drive::ActivationDynamics;
 use super::ends::EndCondition;
-use super::laws::{ForceVelocityLaw, SegmentLaw};
+use super::laws::{ForceLengthLaw, ForceVelocityLaw, PassiveLaw, SegmentLaw};
 use crate::error::ConfigError;
 use serde::Serialize;
 
@@ -90,9 +89,8 @@ impl Fibre {
 
     /// A custom fibre; validates both values.
     pub fn custom(epsdot0: f64, curvature: f64) -> Result<Self, ConfigError> {
-        use crate::config::keys::{bounds, within};
-        within("epsdot0", epsdot0, bounds::EPSDOT0)?;
-        within("curvature", curvature, bounds::CURVATURE)?;
+        bounds::EPSDOT0.check(epsdot0)?;
+        bounds::CURVATURE.check(curvature)?;
         Ok(Self {
             name: FibreKind::Custom,
             epsdot0,
@@ -157,9 +155,9 @@ pub struct MuscleSpec {
     /// from the fixed one, i.e. resists shortening).
     pub load: f64,
     /// Active force-strain curve constants.
-    pub active_curve: ActiveForceLength,
+    pub active_curve: ForceLengthLaw,
     /// Passive force-strain curve constants.
-    pub passive_curve: PassiveForceLength,
+    pub passive_curve: PassiveLaw,
     /// Slope constant of the lengthening branch of Fv (7.56).
     pub eccentric_slope: f64,
     /// Plateau constant of the lengthening branch of Fv (1.5).
@@ -177,6 +175,11 @@ pub struct MuscleSpec {
     /// Activation dynamics driven by an excitation; `None`: the constant
     /// activation `activation` (the study).
     pub drive: Option<ActivationDynamics>,
+    /// A force-velocity curve of the strain rate (1/s) replacing the
+    /// fibre's Hill curve in every segment (the fibre's `epsdot0` still
+    /// normalises it; a fast-fibre profile is then not used); `None`: the
+    /// study's curve.
+    pub force_velocity_curve: Option<SharedCurve>,
 }
 
 /// Per-segment (`N - 1` values) and per-mass (`N` values) variations of a
@@ -213,27 +216,20 @@ impl MuscleSpec {
         fibre: Fibre,
         load: f64,
     ) -> Result<Self, ConfigError> {
-        use crate::config::keys::{bounds, within};
-        within("scale", scale, bounds::SCALE)?;
-        within(
-            "optimal-length",
-            base.optimal_length,
-            bounds::OPTIMAL_LENGTH,
-        )?;
-        within("area", base.area, bounds::AREA)?;
-        within("density", base.density, bounds::DENSITY)?;
-        within("max-stress", base.max_stress, bounds::MAX_STRESS)?;
-        if !(bounds::MASSES.0..=bounds::MASSES.1).contains(&masses) {
-            return Err(crate::config::keys::range_error("masses", masses));
-        }
+        bounds::SCALE.check(scale)?;
+        bounds::OPTIMAL_LENGTH.check(base.optimal_length)?;
+        bounds::AREA.check(base.area)?;
+        bounds::DENSITY.check(base.density)?;
+        bounds::MAX_STRESS.check(base.max_stress)?;
+        bounds::MASSES.check(masses)?;
         if !(activation.is_finite() && activation > 0.0 && activation <= 1.0) {
             return Err(ConfigError::new(
                 "activation",
                 activation,
-                "0 < activation <= 1",
+                bounds::ACTIVATION_RANGE,
             ));
         }
-        within("load", load, bounds::LOAD)?;
+        bounds::LOAD.check(load)?;
         Fibre::custom(fibre.epsdot0, fibre.curvature)?;
         Ok(Self {
             base,
@@ -246,8 +242,8 @@ impl MuscleSpec {
             activation,
             fibre,
             load,
-            active_curve: ActiveForceLength::default(),
-            passive_curve: PassiveForceLength::default(),
+            active_curve: ForceLengthLaw::default(),
+            passive_curve: PassiveLaw::default(),
             eccentric_slope: ECCENTRIC_SLOPE,
             eccentric_plateau: ECCENTRIC_PLATEAU,
             eccentric_gain: ECCENTRIC_GAIN,
@@ -255,16 +251,16 @@ impl MuscleSpec {
             profiles: Profiles::default(),
             added_mass: 0.0,
             drive: None,
+            force_velocity_curve: None,
         })
     }
 
     /// The scale factor that gives `base` the mass `mass_kg`.
     pub fn scale_for_mass(base: &BaseMuscle, mass_kg: f64) -> Result<f64, ConfigError> {
-        use crate::config::keys::{bounds, range_error};
         let scale = (mass_kg / base.mass()).cbrt();
         // The error names `mass`, the key the user gave, not `scale`.
-        if !(mass_kg.is_finite() && (bounds::SCALE.0..=bounds::SCALE.1).contains(&scale)) {
-            return Err(range_error("mass", mass_kg));
+        if !(mass_kg.is_finite() && bounds::SCALE.contains(scale)) {
+            return Err(ConfigError::new("mass", mass_kg, bounds::MASS_RANGE));
         }
         Ok(scale)
     }
@@ -318,6 +314,7 @@ impl MuscleSpec {
         (0..segments)
             .map(|i| {
                 let force_velocity = match at(&self.profiles.fast_fraction, i) {
+                    _ if self.force_velocity_curve.is_some() => self.force_velocity_law(),
                     None => ForceVelocityLaw::Single(self.force_velocity()),
                     Some(phi) => {
                         let (fast, slow) = (Fibre::fast(), Fibre::slow());
@@ -335,8 +332,8 @@ impl MuscleSpec {
                 SegmentLaw {
                     f0: f0_n,
                     weight: at(&self.profiles.activation_weights, i).unwrap_or(1.0),
-                    force_velocity,
                     damping: f0_n * self.damping / force_velocity.epsdot0().abs(),
+                    force_velocity,
                 }
             })
             .collect()
@@ -375,6 +372,18 @@ impl MuscleSpec {
         self.curve(self.fibre.epsdot0, self.fibre.curvature)
     }
 
+    /// The force-velocity law of a homogeneous segment: the custom curve if
+    /// there is one, else the fibre's Hill curve.
+    pub fn force_velocity_law(&self) -> ForceVelocityLaw {
+        match &self.force_velocity_curve {
+            Some(curve) => ForceVelocityLaw::Custom {
+                curve: curve.clone(),
+                epsdot0: self.fibre.epsdot0,
+            },
+            None => ForceVelocityLaw::Single(self.force_velocity()),
+        }
+    }
+
     /// Strain rate of a massless muscle at strain `eps` under this load:
     /// solves `q Fa(eps) Fv(epsdot) + Fp(eps) = load`. `None` when the load
     /// is not below the isometric force there (no shortening).
@@ -388,7 +397,9 @@ impl MuscleSpec {
         if self.profiles.is_homogeneous() && self.damping == 0.0 {
             let active = q * self.active_curve.value(eps);
             let fv_needed = (self.load - self.passive_curve.value(eps)) / active;
-            return (fv_needed < 1.0).then(|| self.force_velocity().inverse_shortening(fv_needed));
+            return (fv_needed < 1.0)
+                .then(|| self.force_velocity_law().inverse_shortening(fv_needed))
+                .filter(|r| r.is_finite());
         }
         let (fa, fp) = (self.active_curve.value(eps), self.passive_curve.value(eps));
         let fe = self.load * self.max_isometric_force();
