@@ -26,6 +26,7 @@ pub mod model;
 pub mod output;
 pub mod protocol;
 pub mod solve;
+#[cfg(feature = "batch")]
 pub mod study;
 
 pub use config::SimulationConfig;

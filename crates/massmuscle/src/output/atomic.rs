@@ -122,13 +122,13 @@ fn process_alive(_pid: u32) -> bool {
 }
 
 /// Swaps two existing folders atomically.
-#[cfg(target_os = "linux")]
+#[cfg(all(target_os = "linux", feature = "batch"))]
 fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
     use rustix::fs::{renameat_with, RenameFlags, CWD};
     renameat_with(CWD, a, CWD, b, RenameFlags::EXCHANGE).map_err(std::io::Error::from)
 }
 
-#[cfg(not(target_os = "linux"))]
+#[cfg(not(all(target_os = "linux", feature = "batch")))]
 fn exchange(_a: &Path, _b: &Path) -> std::io::Result<()> {
     Err(std::io::Error::from(std::io::ErrorKind::Unsupported))
 }

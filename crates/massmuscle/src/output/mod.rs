@@ -3,6 +3,7 @@
 //! so a reader never sees half a file; no writer emits a non-finite number.
 
 pub mod atomic;
+#[cfg(feature = "figures")]
 pub mod figures;
 pub mod summary;
 pub mod timeseries;
@@ -67,6 +68,7 @@ pub fn write_run_folder(
             &dir.join("timeseries.sto"),
             timeseries::timeseries_sto(&chain, traj, l0)?.as_bytes(),
         )?;
+        #[cfg(feature = "figures")]
         if let Some(crate::model::ends::StrainPath::Sinusoid { frequency, .. }) = chain.end.path() {
             let title = format!(
                 "Work loops: {} g, {} cycles at {frequency} Hz (arrows: direction of travel)",
