@@ -8,6 +8,7 @@
 //! exit status. A closed pipe (`massmuscle ... | head`) ends quietly, as
 //! `cat` and `rg` do; any other failure (`> /dev/full`) is an error.
 
+use massmuscle::solve::SolverError;
 use massmuscle::Error;
 use std::io::Write;
 use std::process::ExitCode;
@@ -57,16 +58,23 @@ pub fn code(e: &Error) -> u8 {
     }
 }
 
-/// A hint that agrees with a failed simulation's message.
-fn hint(message: &str) -> &'static str {
-    if message.contains("collapsed") {
-        "the muscle shortened to zero length; stop earlier (a shorter --t-end, or the default stop rules with --strain-limit)"
-    } else if message.contains("steps were needed") {
-        "raise --max-steps, or loosen the tolerances (a larger --rtol)"
-    } else if message.contains("initial state") {
-        "the initial state is invalid; check the prestretch and the curve constants"
-    } else {
-        "the solver could not follow the solution here; check the muscle's constants, or stop earlier (--t-end)"
+/// A hint for what the solver said.
+fn hint(cause: &SolverError) -> &'static str {
+    match cause {
+        // The chain's only domain error: a segment of zero length.
+        SolverError::StepSizeTooSmall { cause: Some(_), .. } => {
+            "the muscle shortened to zero length; stop earlier (a shorter --t-end, or the default stop rules with --strain-limit)"
+        }
+        SolverError::TooManySteps { .. } => {
+            "raise --max-steps, or loosen the tolerances (a larger --rtol)"
+        }
+        SolverError::InitialState(_) => {
+            "the initial state is invalid; check the prestretch and the curve constants"
+        }
+        SolverError::Cancelled { .. } => "the run was cancelled; run it again to finish it",
+        SolverError::StepSizeTooSmall { cause: None, .. } => {
+            "the solver could not follow the solution here; check the muscle's constants, or stop earlier (--t-end)"
+        }
     }
 }
 
@@ -83,7 +91,7 @@ pub fn finish(result: Result<(), Error>) -> ExitCode {
         Err(e) => {
             err(format_args!("error: {e}\n"));
             if let Error::Simulation(s) = &e {
-                err(format_args!("hint: {}\n", hint(&s.message)));
+                err(format_args!("hint: {}\n", hint(&s.cause)));
             }
             ExitCode::from(code(&e))
         }
@@ -105,9 +113,25 @@ mod tests {
     use super::*;
 
     #[test]
-    fn hints_agree_with_the_message() {
-        let too_many = "more than 10 steps were needed (stopped at t = 1e-3 s); raise max-steps or loosen the tolerances";
-        assert!(hint(too_many).contains("--max-steps") && !hint(too_many).contains("tighten"));
-        assert!(hint("segment 3 (between masses 3 and 4) has collapsed").contains("zero length"));
+    fn hints_agree_with_the_cause() {
+        let too_many = SolverError::TooManySteps {
+            t: 1e-3,
+            max_steps: 10,
+        };
+        assert!(hint(&too_many).contains("--max-steps") && !hint(&too_many).contains("tighten"));
+        let collapsed = SolverError::StepSizeTooSmall {
+            t: 0.1,
+            h: 1e-20,
+            cause: Some(massmuscle::solve::DomainError {
+                message: "segment 3 (between masses 3 and 4) has collapsed".into(),
+            }),
+        };
+        assert!(hint(&collapsed).contains("zero length"));
+        let stiff = SolverError::StepSizeTooSmall {
+            t: 0.1,
+            h: 1e-20,
+            cause: None,
+        };
+        assert!(hint(&stiff).contains("could not follow"));
     }
 }

@@ -277,7 +277,7 @@ fn force_velocity(args: &ForceVelocityArgs) -> Result<(), Error> {
         .loads
         .clone()
         .unwrap_or_else(|| DEFAULT_LOADS.iter().map(|l| l * q).collect());
-    let curve = force_velocity_curve(&plan, &loads, args.jobs)?;
+    let curve = force_velocity_curve(&plan, &loads, args.jobs, None)?;
     write_force_velocity(&args.out, &curve)?;
     println!("load F/F0   peak rate (1/s)   massless (1/s)   ratio   status");
     for p in &curve.points {

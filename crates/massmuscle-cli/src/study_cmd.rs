@@ -113,6 +113,7 @@ pub fn study(args: &StudyArgs) -> Result<(), Error> {
         jobs: args.jobs,
         force: args.force,
         table_name: String::new(),
+        ..Default::default()
     };
     if let Some(shard) = &args.shard {
         crate::cluster_cmd::study_shard(&out, masses, shard, &opts, &|done, total| {
@@ -162,6 +163,7 @@ fn workloop_study(args: &StudyArgs) -> Result<(), Error> {
         jobs: args.jobs,
         force: args.force,
         table_name: String::new(),
+        ..Default::default()
     };
     let report = massmuscle::study::workloops::run_workloop_study(
         &out,
@@ -202,6 +204,7 @@ pub fn sweep(args: &SweepArgs) -> Result<(), Error> {
         jobs: args.jobs,
         force: args.force,
         table_name: String::new(),
+        ..Default::default()
     };
     if let Some(shard) = &args.shard {
         let spec_path = &args.spec;

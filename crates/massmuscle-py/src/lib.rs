@@ -11,8 +11,8 @@ use massmuscle::model::chain::work;
 use massmuscle::model::{ActiveForceLength, ForceVelocity, PassiveForceLength};
 use massmuscle::output::timeseries;
 use massmuscle::protocol::MetricKind;
-use massmuscle::protocol::{with_control, RunControl};
 use massmuscle::solve::Cancel;
+use massmuscle::solve::RunContext;
 use massmuscle::study::shard::MAX_SHARDS;
 use massmuscle::study::{
     merge_shards, run_shard, run_study, run_sweep, PointResult, Shard, ShardWork, SweepOptions,
@@ -179,11 +179,12 @@ fn interruptible<T: Send>(
     names: Names,
     t_eval: Option<Arc<[f64]>>,
     callback: Option<&Bound<'_, PyAny>>,
-    work: impl FnOnce(&Progress) -> Result<T, Error> + Send,
+    work: impl FnOnce(&Progress, &RunContext) -> Result<T, Error> + Send,
 ) -> PyResult<T> {
     let cancel = Cancel::new();
-    let control = RunControl {
+    let ctx = RunContext {
         cancel: Some(cancel.clone()),
+        record: false,
         t_eval,
     };
     let progress = Progress::default();
@@ -204,9 +205,8 @@ fn interruptible<T: Send>(
     };
     std::thread::scope(|scope| {
         let worker = scope.spawn(|| {
-            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                with_control(&control, || work(&progress))
-            }));
+            let r =
+                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(&progress, &ctx)));
             finished.store(true, Ordering::Release);
             waiter.unpark();
             r
@@ -367,8 +367,8 @@ fn force_velocity_curve<'py>(
     let plan = cfg.resolve().map_err(|e| config_error(&e, Names::Python))?;
     let q = plan.muscle.activation;
     let loads = loads.unwrap_or_else(|| DEFAULT_LOADS.iter().map(|l| l * q).collect());
-    let curve = interruptible(py, Names::Python, None, None, |_| {
-        fv::force_velocity_curve(&plan, &loads, jobs)
+    let curve = interruptible(py, Names::Python, None, None, |_, ctx| {
+        fv::force_velocity_curve(&plan, &loads, jobs, ctx.cancel.as_ref())
     })?;
     let out = PyDict::new(py);
     let col =
@@ -407,14 +407,18 @@ fn simulate<'py>(
         .and_then(|c| c.resolve())
         .map_err(|e| config_error(&e, Names::Python))?;
     if let Some(times) = &t_eval {
-        RunControl::check_t_eval(times, "t_eval").map_err(|e| config_error(&e, Names::Python))?;
+        RunContext::check_t_eval(times, "t_eval").map_err(|e| config_error(&e, Names::Python))?;
     }
     let t_eval: Option<Arc<[f64]>> = t_eval.map(Arc::from);
     let start = std::time::Instant::now();
     // A failed simulation comes back as a value, so that its partial
     // solution can ride on the exception (`e.partial`).
-    let run = interruptible(py, Names::Python, t_eval, None, |_| {
-        Ok(massmuscle::simulate(&plan, record))
+    let run = interruptible(py, Names::Python, t_eval, None, |_, ctx| {
+        let ctx = RunContext {
+            record,
+            ..ctx.clone()
+        };
+        Ok(massmuscle::simulate_in(&plan, &ctx))
     })?;
     let outcome = match run {
         Ok(o) => o,
@@ -701,6 +705,7 @@ fn sweep<'py>(
         jobs,
         force,
         table_name: String::new(),
+        cancel: None,
     };
     if let Some((index, count)) = shard {
         let bad = || {
@@ -714,14 +719,22 @@ fn sweep<'py>(
         );
         let shard = Shard::new(i, n).map_err(|_| bad())?;
         let work = ShardWork::Sweep { spec_path: None };
-        let report = interruptible(py, Names::Toml, None, callback, |p| {
+        let report = interruptible(py, Names::Toml, None, callback, |p, ctx| {
+            let opts = SweepOptions {
+                cancel: ctx.cancel.clone(),
+                ..opts.clone()
+            };
             run_shard(&parsed, &text, &out, shard, &work, &opts, &|d, t| {
                 p.set(d, t)
             })
         })?;
         return results_to_py(py, &report.results, Some(&parsed));
     }
-    let report = interruptible(py, Names::Toml, None, callback, |p| {
+    let report = interruptible(py, Names::Toml, None, callback, |p, ctx| {
+        let opts = SweepOptions {
+            cancel: ctx.cancel.clone(),
+            ..opts.clone()
+        };
         run_sweep(&parsed, &text, &out, &opts, &|d, t| p.set(d, t))
     })?;
     results_to_py(py, &report.results, Some(&parsed))
@@ -738,7 +751,7 @@ fn merge<'py>(
     dirs: Vec<PathBuf>,
     out: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let report = interruptible(py, Names::Toml, None, None, |_| {
+    let report = interruptible(py, Names::Toml, None, None, |_, _| {
         merge_shards(&dirs, out.as_deref())
     })?;
     let spec = std::fs::read_to_string(report.out.join(massmuscle::study::runner::SPEC_COPY))
@@ -766,8 +779,13 @@ fn study<'py>(
         jobs,
         force,
         table_name: String::new(),
+        cancel: None,
     };
-    let report = interruptible(py, Names::Toml, None, callback, |p| {
+    let report = interruptible(py, Names::Toml, None, callback, |p, ctx| {
+        let opts = SweepOptions {
+            cancel: ctx.cancel.clone(),
+            ..opts.clone()
+        };
         run_study(&out, masses as usize, &opts, &|d, t| p.set(d, t))
     })?;
     let spec = SweepSpec::parse(&massmuscle::study::study_spec(masses as usize)).ok();

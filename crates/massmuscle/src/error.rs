@@ -48,8 +48,11 @@ pub struct SimulationError {
     pub t: f64,
     /// The segment (1-based, between masses n and n+1) involved, if any.
     pub segment: Option<usize>,
-    /// What happened.
+    /// What happened, in words.
     pub message: String,
+    /// What the solver said, as a value (callers match on it, never on
+    /// the message).
+    pub cause: SolverError,
     /// The solution recorded up to the failure (when the run recorded one).
     pub partial: Option<Box<crate::solve::Trajectory>>,
 }
@@ -66,6 +69,7 @@ impl SimulationError {
             t,
             segment,
             message: e.to_string(),
+            cause: e,
             partial: None,
         }
     }

@@ -32,7 +32,8 @@ pub mod study;
 pub use config::SimulationConfig;
 pub use error::{ConfigError, Error, MergeError, SimulationError};
 pub use model::{Chain, Fibre, MuscleSpec};
-pub use protocol::{simulate, Outcome, Status};
+pub use protocol::{simulate, simulate_in, Outcome, Status};
+pub use solve::RunContext;
 
 /// The library version, written into every manifest.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

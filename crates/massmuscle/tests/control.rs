@@ -1,11 +1,11 @@
-//! What a caller controls besides the physics (protocol::RunControl): a
+//! What a caller controls besides the physics (solve::RunContext): a
 //! cancel flag that stops a run or a sweep within a step, finished points
 //! kept; samples at requested times from the dense output; neither changes
 //! the results.
 
 use massmuscle::config::SimulationConfig;
-use massmuscle::protocol::{simulate, simulate_with, with_control, RunControl};
-use massmuscle::solve::{Cancel, SolverError};
+use massmuscle::protocol::{simulate, simulate_in};
+use massmuscle::solve::{Cancel, RunContext, SolverError};
 use massmuscle::study::{run_sweep, SweepOptions, SweepSpec};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -21,11 +21,11 @@ fn plan(text: &str) -> massmuscle::config::SimulationPlan {
 fn a_set_cancel_flag_stops_a_simulation_at_once() {
     let cancel = Cancel::new();
     cancel.cancel();
-    let control = RunControl {
+    let ctx = RunContext {
         cancel: Some(cancel),
-        t_eval: None,
+        ..Default::default()
     };
-    let e = simulate_with(&plan("masses = 50\nt-end = 1.0\n"), false, &control).unwrap_err();
+    let e = simulate_in(&plan("masses = 50\nt-end = 1.0\n"), &ctx).unwrap_err();
     assert!(e.message.starts_with("cancelled"), "{e}");
     assert_eq!(e.t, 0.0);
     let _ = SolverError::Cancelled { t: 0.0 };
@@ -34,13 +34,13 @@ fn a_set_cancel_flag_stops_a_simulation_at_once() {
 #[test]
 fn a_cancel_from_another_thread_stops_a_long_run_within_a_fraction_of_a_second() {
     let cancel = Cancel::new();
-    let control = RunControl {
+    let ctx = RunContext {
         cancel: Some(cancel.clone()),
-        t_eval: None,
+        ..Default::default()
     };
     let p = plan("masses = 2000\nactivation = 0.2\nt-end = 10.0\n");
     let start = Instant::now();
-    let worker = std::thread::spawn(move || simulate_with(&p, false, &control));
+    let worker = std::thread::spawn(move || simulate_in(&p, &ctx));
     std::thread::sleep(Duration::from_millis(200));
     cancel.cancel();
     let cancelled_at = Instant::now();
@@ -68,11 +68,12 @@ fn requested_times_come_from_the_dense_output_and_change_nothing_else() {
     // Some requested times fall on step ends (0 and the final time), the
     // rest inside steps; 0.05 is after the end and is left out.
     let t_eval: Vec<f64> = (0..=40).map(|k| k as f64 * 0.0005).chain([0.05]).collect();
-    let control = RunControl {
-        cancel: None,
+    let ctx = RunContext {
+        record: true,
         t_eval: Some(Arc::from(t_eval.clone())),
+        ..Default::default()
     };
-    let dense = simulate_with(&p, true, &control).unwrap();
+    let dense = simulate_in(&p, &ctx).unwrap();
     let traj = dense.trajectory.as_ref().unwrap();
     // The step rows and every metric are untouched.
     assert_eq!(traj.t, steps.t);
@@ -87,11 +88,12 @@ fn requested_times_come_from_the_dense_output_and_change_nothing_else() {
     let k = steps.t.iter().position(|&t| t > 0.01).unwrap();
     let (t0, t1) = (steps.t[k - 1], steps.t[k]);
     let tm = 0.5 * (t0 + t1);
-    let control = RunControl {
-        cancel: None,
+    let ctx = RunContext {
+        record: true,
         t_eval: Some(Arc::from(vec![tm])),
+        ..Default::default()
     };
-    let mid = simulate_with(&p, true, &control).unwrap();
+    let mid = simulate_in(&p, &ctx).unwrap();
     let req = mid.trajectory.as_ref().unwrap().requested.clone().unwrap();
     let (a, b) = (steps.state(k - 1), steps.state(k));
     for i in 0..a.len() {
@@ -115,12 +117,12 @@ fn requested_times_come_from_the_dense_output_and_change_nothing_else() {
 
 #[test]
 fn bad_requested_times_are_refused_naming_the_key() {
-    let e = RunControl::check_t_eval(&[0.0, 0.2, 0.1], "t_eval").unwrap_err();
+    let e = RunContext::check_t_eval(&[0.0, 0.2, 0.1], "t_eval").unwrap_err();
     assert_eq!(e.field, "t_eval");
     assert!(e.to_string().contains("element 3 of 3"), "{e}");
-    assert!(RunControl::check_t_eval(&[-1.0], "t_eval").is_err());
-    assert!(RunControl::check_t_eval(&[f64::NAN], "t_eval").is_err());
-    assert!(RunControl::check_t_eval(&[0.0, 0.0, 1.0], "t_eval").is_ok());
+    assert!(RunContext::check_t_eval(&[-1.0], "t_eval").is_err());
+    assert!(RunContext::check_t_eval(&[f64::NAN], "t_eval").is_err());
+    assert!(RunContext::check_t_eval(&[0.0, 0.0, 1.0], "t_eval").is_ok());
 }
 
 #[test]
@@ -128,14 +130,11 @@ fn a_cancelled_sweep_keeps_its_finished_points_and_a_rerun_resumes() {
     let dir = tempfile::tempdir().unwrap();
     let text = "activation = [0.2, 0.4, 0.6, 0.8]\nmasses = 400\nt-end = 0.2\n";
     let spec = SweepSpec::parse(text).unwrap();
+    let cancel = Cancel::new();
     let opts = SweepOptions {
         jobs: Some(1),
-        ..Default::default()
-    };
-    let cancel = Cancel::new();
-    let control = RunControl {
         cancel: Some(cancel.clone()),
-        t_eval: None,
+        ..Default::default()
     };
     // Cancel as soon as the first point is done.
     let progress = |done: usize, _total: usize| {
@@ -143,10 +142,7 @@ fn a_cancelled_sweep_keeps_its_finished_points_and_a_rerun_resumes() {
             cancel.cancel();
         }
     };
-    let e = with_control(&control, || {
-        run_sweep(&spec, text, dir.path(), &opts, &progress)
-    })
-    .unwrap_err();
+    let e = run_sweep(&spec, text, dir.path(), &opts, &progress).unwrap_err();
     assert!(
         e.to_string()
             .starts_with(massmuscle::study::runner::INTERRUPTED),
@@ -158,6 +154,10 @@ fn a_cancelled_sweep_keeps_its_finished_points_and_a_rerun_resumes() {
         .filter(|l| !massmuscle::study::journal::is_header(l))
         .count();
     assert_eq!(records, 1, "the finished point only");
+    let opts = SweepOptions {
+        cancel: None,
+        ..opts
+    };
     let report = run_sweep(&spec, text, dir.path(), &opts, &|_, _| {}).unwrap();
     assert_eq!((report.resumed, report.computed), (1, 3));
 }

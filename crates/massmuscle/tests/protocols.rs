@@ -385,7 +385,7 @@ fn force_velocity_fit_recovers_the_fibre_at_vanishing_mass() {
             "scale = 0.01\nfibre = \"{fibre}\"\nactivation = {q}\n"
         ));
         let loads: Vec<f64> = DEFAULT_LOADS.iter().map(|l| l * q).collect();
-        let curve = force_velocity_curve(&p, &loads, Some(2)).unwrap();
+        let curve = force_velocity_curve(&p, &loads, Some(2), None).unwrap();
         let fit = curve.fit.unwrap();
         println!("{fibre} q={q}: {fit:?}");
         assert!((fit.epsdot0 / e0 - 1.0).abs() < 1e-3, "{fit:?}");
@@ -394,14 +394,14 @@ fn force_velocity_fit_recovers_the_fibre_at_vanishing_mass() {
         let heavy = plan(&format!(
             "scale = 25\nfibre = \"{fibre}\"\nactivation = {q}\n"
         ));
-        let slow = force_velocity_curve(&heavy, &loads, Some(2))
+        let slow = force_velocity_curve(&heavy, &loads, Some(2), None)
             .unwrap()
             .fit
             .unwrap();
         assert!(slow.epsdot0.abs() < fit.epsdot0.abs(), "{slow:?}");
     }
     let bad = plan("protocol = \"isometric\"\nt-end = 0.1\n");
-    assert!(force_velocity_curve(&bad, &[0.1], None).is_err());
+    assert!(force_velocity_curve(&bad, &[0.1], None, None).is_err());
 }
 
 /// Under length control the works are under error control, so the work

@@ -3,12 +3,12 @@
 //! event loop ([`super::events`]), which locates each on the dense output
 //! and lands on it.
 
-use super::events::{run_events, Direction, Event, LoopEnd, Trajectory};
 use super::metrics::Energetics;
 use crate::config::{SolverSettings, StopRules};
 use crate::error::SimulationError;
 use crate::model::chain::{work, NEWTON_ITERATIONS_AT_KINK};
 use crate::model::Chain;
+use crate::solve::{run_events, Direction, Event, LoopEnd, RunContext, Trajectory};
 use crate::solve::{OdeSystem, RadauOptions, SolverStats};
 use serde::Serialize;
 
@@ -110,7 +110,6 @@ pub fn solver_options(chain: &Chain, solver: &SolverSettings, epsdot0: f64) -> R
         atol,
         max_steps: solver.max_steps,
         max_newton_iterations: NEWTON_ITERATIONS_AT_KINK,
-        cancel: super::control::current_cancel(),
         ..Default::default()
     }
 }
@@ -147,9 +146,9 @@ pub fn run_contraction(
     solver: &SolverSettings,
     stop: &StopRules,
     epsdot0: f64,
-    record: bool,
+    ctx: &RunContext,
 ) -> Result<Contraction, SimulationError> {
-    run_contraction_above(chain, y0, solver, stop, epsdot0, record, None).map(Ended::without_floor)
+    run_contraction_above(chain, y0, solver, stop, epsdot0, ctx, None).map(Ended::without_floor)
 }
 
 /// [`run_contraction`], ended early if the muscle shortens to
@@ -163,7 +162,7 @@ pub(crate) fn run_contraction_above(
     solver: &SolverSettings,
     stop: &StopRules,
     epsdot0: f64,
-    record: bool,
+    ctx: &RunContext,
     length_floor: Option<f64>,
 ) -> Result<Ended, SimulationError> {
     let accel_index = chain.mechanical_dim() - 1;
@@ -209,7 +208,7 @@ pub(crate) fn run_contraction_above(
     };
     let t_final = stop.t_end.unwrap_or(stop.time_limit);
     let opts = solver_options(chain, solver, epsdot0);
-    let run = run_events(chain, y0, t_final, opts, &events, &[], record, |k, t, y| {
+    let run = run_events(chain, y0, t_final, opts, &events, &[], ctx, |k, t, y| {
         if k == PEAK {
             let v = chain.end_velocity(y);
             if v < best.velocity || !best.interior {

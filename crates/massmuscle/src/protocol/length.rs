@@ -7,7 +7,6 @@
 //! contraction (a second pass, once the peak is known).
 
 use super::contraction::{solver_options, EnergyBalance, StopReason};
-use super::events::{run_events, Direction, Event, LoopResult};
 use super::metrics::{
     Energetics, IsometricMetrics, LengthControlMetrics, Metrics, WorkLoopMetrics,
 };
@@ -17,6 +16,7 @@ use crate::error::SimulationError;
 use crate::model::chain::{work, NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL};
 use crate::model::ends::{EndCondition, StrainPath, Tendon};
 use crate::model::Chain;
+use crate::solve::{run_events, Direction, Event, LoopResult, RunContext};
 use crate::solve::{RadauOptions, SolverStats};
 
 /// The solver options of a length-controlled run: those of a free
@@ -103,7 +103,7 @@ fn run_tracking_extremes(
     plan: &SimulationPlan,
     t_end: f64,
     stops: &[f64],
-    record: bool,
+    ctx: &RunContext,
 ) -> Result<(LoopResult, Extreme, Extreme), SimulationError> {
     let rate = |t: f64, y: &[f64]| chain.end_force_rate(t, y).unwrap_or(f64::NAN);
     let events = vec![Event {
@@ -119,7 +119,7 @@ fn run_tracking_extremes(
     };
     let mut min = max;
     let opts = length_control_options(chain, plan);
-    let run = run_events(chain, y0, t_end, opts, &events, stops, record, |_, t, y| {
+    let run = run_events(chain, y0, t_end, opts, &events, stops, ctx, |_, t, y| {
         let force = chain.end_force(t, y);
         if force > max.force {
             max = Extreme { t, force };
@@ -160,6 +160,7 @@ fn rise_times(
     t_end: f64,
     levels: &[f64],
     stats: &mut SolverStats,
+    ctx: &RunContext,
 ) -> Result<Vec<Option<f64>>, SimulationError> {
     let highest = (0..levels.len()).max_by(|&a, &b| levels[a].total_cmp(&levels[b]));
     let events: Vec<Event<'_>> = levels
@@ -185,11 +186,20 @@ fn rise_times(
         return Ok(found);
     }
     let opts = length_control_options(chain, plan);
-    let run = run_events(chain, y0, t_end, opts, &events, &[], false, |k, t, y| {
-        if found[k].is_none() {
-            found[k] = Some(polished_crossing(chain, t, y, levels[k]));
-        }
-    })
+    let run = run_events(
+        chain,
+        y0,
+        t_end,
+        opts,
+        &events,
+        &[],
+        &ctx.without_recording(),
+        |k, t, y| {
+            if found[k].is_none() {
+                found[k] = Some(polished_crossing(chain, t, y, levels[k]));
+            }
+        },
+    )
     .map_err(|e| SimulationError::from_solver(e.error, None))?;
     stats.accumulate(&run.stats);
     Ok(found)
@@ -246,7 +256,10 @@ fn energy_balance(start: (f64, f64), end: (f64, f64), run: &LoopResult) -> Energ
 }
 
 /// Runs a length-controlled plan.
-pub fn run_length_control(plan: &SimulationPlan, record: bool) -> Result<Outcome, SimulationError> {
+pub fn run_length_control(
+    plan: &SimulationPlan,
+    ctx: &RunContext,
+) -> Result<Outcome, SimulationError> {
     let lc = plan
         .length_control
         .as_ref()
@@ -264,7 +277,7 @@ pub fn run_length_control(plan: &SimulationPlan, record: bool) -> Result<Outcome
         }
         _ => Vec::new(),
     };
-    let (run, max, min) = run_tracking_extremes(&chain, &y0, plan, t_end, &cycle_ends, record)?;
+    let (run, max, min) = run_tracking_extremes(&chain, &y0, plan, t_end, &cycle_ends, ctx)?;
     // The loop left the chain on the last piece, which holds the end.
     let end = energies(&chain, run.t, &run.y);
     let final_end_force = chain.end_force(run.t, &run.y);
@@ -303,7 +316,7 @@ pub fn run_length_control(plan: &SimulationPlan, record: bool) -> Result<Outcome
             let rise = max.force - f_start;
             let (t50, t90) = if rise > 1e-12 * chain.f0 {
                 let levels = [f_start + 0.5 * rise, f_start + 0.9 * rise];
-                let found = rise_times(&chain, &y0, plan, t_end, &levels, &mut stats)?;
+                let found = rise_times(&chain, &y0, plan, t_end, &levels, &mut stats, ctx)?;
                 integrations += 1;
                 (found[0], found[1])
             } else {

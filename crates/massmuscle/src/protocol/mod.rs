@@ -3,15 +3,12 @@
 //! their metrics.
 
 pub mod contraction;
-pub mod control;
-pub mod events;
 pub mod length;
 pub mod metrics;
 pub mod prestretch;
 
+pub use crate::solve::{RunContext, Trajectory};
 pub use contraction::{Contraction, EnergyBalance, Peak, StopReason};
-pub use control::{simulate_with, with_control, RunControl};
-pub use events::Trajectory;
 pub use metrics::{
     Energetics, IsometricMetrics, LengthControlMetrics, MetricKind, Metrics, ShorteningMetrics,
     Status, WorkLoopMetrics,
@@ -111,9 +108,9 @@ pub fn metric_kind(protocol: ProtocolKind) -> MetricKind {
 pub fn contraction_from_strain(
     plan: &SimulationPlan,
     strain: f64,
-    record: bool,
+    ctx: &RunContext,
 ) -> Result<Contraction, SimulationError> {
-    contraction_above(plan, strain, record, None).map(contraction::Ended::without_floor)
+    contraction_above(plan, strain, ctx, None).map(contraction::Ended::without_floor)
 }
 
 /// [`contraction_from_strain`], ended early if the muscle shortens to
@@ -122,12 +119,12 @@ pub fn contraction_from_strain(
 fn contraction_above(
     plan: &SimulationPlan,
     strain: f64,
-    record: bool,
+    ctx: &RunContext,
     length_floor: Option<f64>,
 ) -> Result<contraction::Ended, SimulationError> {
     let mut chain = Chain::new(&plan.muscle);
     // The time series carry the work columns, so recording needs them.
-    chain.energy_accounting = plan.energy || record;
+    chain.energy_accounting = plan.energy || ctx.record;
     let y0 = chain.uniform_state(strain);
     contraction::run_contraction_above(
         &chain,
@@ -135,25 +132,32 @@ fn contraction_above(
         &plan.solver,
         &plan.stop,
         plan.muscle.fibre.epsdot0,
-        record,
+        ctx,
         length_floor,
     )
 }
 
-/// Runs `plan`. With `record`, the outcome carries the trajectory.
+/// Runs `plan`. With `record`, the outcome carries the trajectory
+/// ([`simulate_in`] with a [`RunContext`] that only records).
 pub fn simulate(plan: &SimulationPlan, record: bool) -> Result<Outcome, SimulationError> {
+    simulate_in(plan, &RunContext::recording(record))
+}
+
+/// Runs `plan` under `ctx`: its cancel flag, whether to record the
+/// trajectory, and the requested sample times.
+pub fn simulate_in(plan: &SimulationPlan, ctx: &RunContext) -> Result<Outcome, SimulationError> {
     match plan.protocol {
         ProtocolKind::Isotonic => {
-            let c = contraction_from_strain(plan, 0.0, record)?;
+            let c = contraction_from_strain(plan, 0.0, ctx)?;
             Ok(Outcome::from_contraction(plan, c, None))
         }
         ProtocolKind::Prestretch => match plan.prestretch {
             Some(strain) => {
-                let c = contraction_from_strain(plan, strain, record)?;
+                let c = contraction_from_strain(plan, strain, ctx)?;
                 Ok(Outcome::from_contraction(plan, c, Some(strain)))
             }
-            None => prestretch::auto_prestretch(plan, record),
+            None => prestretch::auto_prestretch(plan, ctx),
         },
-        _ => length::run_length_control(plan, record),
+        _ => length::run_length_control(plan, ctx),
     }
 }

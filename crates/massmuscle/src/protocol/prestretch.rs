@@ -26,7 +26,7 @@ use super::{contraction_above, contraction_from_strain, Contraction, Metrics, Ou
 use crate::config::SimulationPlan;
 use crate::error::SimulationError;
 use crate::solve::events::brent_root;
-use crate::solve::SolverStats;
+use crate::solve::{RunContext, SolverStats};
 
 /// Largest prestretch searched.
 pub const PRESTRETCH_MAX: f64 = 0.5;
@@ -59,14 +59,16 @@ struct Search<'a> {
     /// Every full run, in the order a scan that runs `eps = 0` first
     /// evaluates them (for the closest point, the first of equals).
     runs: Vec<Run>,
-    /// Whether the answer must carry its trajectory.
-    record: bool,
+    /// The caller's context (the answer carries the trajectory if it
+    /// records); `quiet` is it without recording, for the search's runs.
+    ctx: &'a RunContext,
+    quiet: RunContext,
 }
 
 impl Search<'_> {
     /// Residual at `strain`, or `None` if that run has no interior peak.
     fn residual(&mut self, strain: f64) -> Result<Option<f64>, SimulationError> {
-        let c = contraction_from_strain(self.plan, strain, false)?;
+        let c = contraction_from_strain(self.plan, strain, &self.quiet)?;
         Ok(self.keep(strain, c))
     }
 
@@ -79,7 +81,7 @@ impl Search<'_> {
         let run = Run {
             strain,
             residual: r,
-            contraction: (!self.record).then_some(c),
+            contraction: (!self.ctx.record).then_some(c),
         };
         if strain == 0.0 {
             // Run late (see the module docs), but first in the order.
@@ -110,7 +112,7 @@ impl Search<'_> {
         }
         let margin = BELOW_OPTIMAL.max(100.0 * self.plan.solver.rtol);
         let floor = self.plan.muscle.optimal_length * (1.0 - margin);
-        match contraction_above(self.plan, 0.0, false, Some(floor))? {
+        match contraction_above(self.plan, 0.0, &self.quiet, Some(floor))? {
             Ended::BelowFloor(stats) => {
                 // Counted: the counters describe the work of the search.
                 self.stats.accumulate(&stats);
@@ -150,7 +152,7 @@ impl Search<'_> {
         if let Some(c) = earlier.and_then(|run| run.contraction.take()) {
             return Ok(c);
         }
-        let c = contraction_from_strain(self.plan, strain, self.record)?;
+        let c = contraction_from_strain(self.plan, strain, self.ctx)?;
         if !searched {
             self.stats.accumulate(&c.stats);
             self.integrations += 1;
@@ -160,13 +162,17 @@ impl Search<'_> {
 }
 
 /// Runs simulation II with the prestretch found automatically.
-pub fn auto_prestretch(plan: &SimulationPlan, record: bool) -> Result<Outcome, SimulationError> {
+pub fn auto_prestretch(
+    plan: &SimulationPlan,
+    ctx: &RunContext,
+) -> Result<Outcome, SimulationError> {
     let mut search = Search {
         plan,
         stats: SolverStats::default(),
         integrations: 0,
         runs: Vec::new(),
-        record,
+        ctx,
+        quiet: ctx.without_recording(),
     };
     // `None`: r(0) proved negative but not run in full (module docs), so
     // the first pair decides nothing unless r(0.02) >= 0.
@@ -257,7 +263,7 @@ mod tests {
     /// full, the first sign change refined, else the closest point.
     fn plain_search(p: &SimulationPlan) -> (f64, bool) {
         let residual = |e: f64| {
-            let c = contraction_from_strain(p, e, false).unwrap();
+            let c = contraction_from_strain(p, e, &RunContext::default()).unwrap();
             (c.peak.interior && c.peak.velocity < 0.0)
                 .then(|| c.peak.length / p.muscle.optimal_length - 1.0)
         };
@@ -324,7 +330,7 @@ mod tests {
             (plan("fast", 25.0, 0.2, 0.01), true),
             (plan("slow", 3.0, 0.3, 0.35), false),
         ] {
-            let o = auto_prestretch(&p, false).unwrap();
+            let o = auto_prestretch(&p, &RunContext::default()).unwrap();
             let m = o.shortening().unwrap();
             let (strain, reachable) = plain_search(&p);
             assert_eq!(m.prestretch, Some(strain), "{:?}", p.muscle.fibre);
@@ -334,7 +340,8 @@ mod tests {
                 stats: SolverStats::default(),
                 integrations: 0,
                 runs: Vec::new(),
-                record: false,
+                ctx: &RunContext::default(),
+                quiet: RunContext::default(),
             };
             assert_eq!(search.zero_is_negative().unwrap(), proved);
         }

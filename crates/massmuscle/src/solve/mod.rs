@@ -7,12 +7,16 @@ pub mod trajectory;
 pub use trajectory::Trajectory;
 pub mod banded;
 pub mod cancel;
+pub mod context;
+pub mod event_loop;
 pub mod events;
 pub mod newton;
 pub mod radau5;
 
 pub use banded::{BandLu, BandMatrix};
 pub use cancel::Cancel;
+pub use context::RunContext;
+pub use event_loop::{run_events, Direction, Event, LoopEnd, LoopError, LoopResult};
 pub use newton::LinearAlgebra;
 pub use radau5::{Radau5, RadauOptions, SolverStats};
 

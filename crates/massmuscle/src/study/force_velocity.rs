@@ -8,7 +8,8 @@ use crate::config::{ProtocolKind, SimulationPlan};
 use crate::error::{ConfigError, Error};
 use crate::output::figures::{line_figure, LineCurve, LineFigure};
 use crate::output::{write_atomic, SIGN_CONVENTION};
-use crate::protocol::{simulate, Status};
+use crate::protocol::{simulate_in, Status};
+use crate::solve::{Cancel, RunContext};
 use serde::Serialize;
 use std::path::Path;
 
@@ -128,11 +129,13 @@ pub fn fit_hill(points: &[(f64, f64)], e0: f64, k: f64) -> Option<(f64, f64, f64
 }
 
 /// Runs simulation I of `plan`'s muscle at every load of `loads`, in
-/// parallel on `jobs` threads, and fits Hill's equation to the result.
+/// parallel on `jobs` threads (each run stops once `cancel` is set), and
+/// fits Hill's equation to the result.
 pub fn force_velocity_curve(
     plan: &SimulationPlan,
     loads: &[f64],
     jobs: Option<usize>,
+    cancel: Option<&Cancel>,
 ) -> Result<ForceVelocityCurve, Error> {
     if plan.protocol != ProtocolKind::Isotonic || plan.length_control.is_some() {
         return Err(ConfigError::new(
@@ -156,15 +159,15 @@ pub fn force_velocity_curve(
         }
     }
     // The caller's cancel flag reaches the worker threads.
-    let control = crate::protocol::RunControl {
-        cancel: crate::protocol::control::current_cancel(),
-        t_eval: None,
+    let ctx = RunContext {
+        cancel: cancel.cloned(),
+        ..Default::default()
     };
     let run = |&load: &f64| -> Result<CurvePoint, Error> {
         let mut p = plan.clone();
         p.muscle.load = load;
         p.energy = false;
-        let o = crate::protocol::with_control(&control, || simulate(&p, false))?;
+        let o = simulate_in(&p, &ctx)?;
         let m = o.shortening().expect("simulation I");
         Ok(CurvePoint {
             load,

@@ -10,9 +10,9 @@ use crate::config::ProtocolKind;
 use crate::error::{ConfigError, Error};
 use crate::output::{write_atomic, SIGN_CONVENTION};
 use crate::protocol::{
-    metric_kind, simulate, Energetics, MetricKind, Metrics, ShorteningMetrics, Status,
+    metric_kind, simulate_in, Energetics, MetricKind, Metrics, ShorteningMetrics, Status,
 };
-use crate::solve::SolverStats;
+use crate::solve::{Cancel, RunContext, SolverStats};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -63,6 +63,9 @@ pub struct SweepOptions {
     pub force: bool,
     /// File name of the final table (`sweep.csv`, or `study.csv`).
     pub table_name: String,
+    /// Stops the sweep once set: no point starts, and a point it
+    /// interrupted is not journalled (a rerun computes it).
+    pub cancel: Option<Cancel>,
 }
 
 /// What a sweep did.
@@ -85,14 +88,14 @@ pub struct SweepReport {
     pub notes: Vec<String>,
 }
 
-fn run_point(point: &SweepPoint) -> PointResult {
+fn run_point(point: &SweepPoint, ctx: &RunContext) -> PointResult {
     let start = Instant::now();
     // The table reports no energy terms: skip their quadratures.
     let plan = &crate::config::SimulationPlan {
         energy: false,
         ..point.plan.clone()
     };
-    let outcome = std::panic::catch_unwind(|| simulate(plan, false));
+    let outcome = std::panic::catch_unwind(|| simulate_in(plan, ctx));
     let mut result = PointResult {
         index: point.index,
         coordinates: point
@@ -197,7 +200,7 @@ pub(crate) fn run_sweep_holding_lock(
         .sum();
     super::limits::check_work(work / jobs as f64, opts.force, "this sweep")?;
     let lock = prepare_folder(spec, spec_text, dir, opts.force)?;
-    let run = run_journal(spec, dir, &|_| true, opts.jobs, progress)?;
+    let run = run_journal(spec, dir, &|_| true, opts, progress)?;
     let table_name = if opts.table_name.is_empty() {
         "sweep.csv"
     } else {
@@ -303,9 +306,10 @@ pub(crate) fn run_journal(
     spec: &SweepSpec,
     dir: &Path,
     selected: &(dyn Fn(usize) -> bool + Sync),
-    jobs: Option<usize>,
+    opts: &SweepOptions,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<JournalRun, Error> {
+    let jobs = opts.jobs;
     let journal_path = dir.join(JOURNAL);
     let hash = super::shard::spec_hash(spec);
     let loaded = journal::load(&journal_path, spec)?;
@@ -334,21 +338,21 @@ pub(crate) fn run_journal(
         .num_threads(jobs)
         .build()
         .map_err(|e| Error::Other(format!("cannot start {jobs} worker threads: {e}")))?;
-    // The caller's cancel flag (see `protocol::with_control`) goes to every
-    // worker: no point starts once it is set, and a point it interrupted is
-    // not journalled, so a rerun computes it.
-    let control = crate::protocol::RunControl {
-        cancel: crate::protocol::control::current_cancel(),
-        t_eval: None,
+    // The caller's cancel flag goes to every worker: no point starts once
+    // it is set, and a point it interrupted is not journalled, so a rerun
+    // computes it.
+    let ctx = RunContext {
+        cancel: opts.cancel.clone(),
+        ..Default::default()
     };
-    let cancelled = || control.cancel.as_ref().is_some_and(|c| c.is_cancelled());
+    let cancelled = || ctx.is_cancelled();
     pool.install(|| {
         use rayon::prelude::*;
         todo.par_iter().with_max_len(1).for_each(|point| {
             if cancelled() {
                 return;
             }
-            let result = crate::protocol::with_control(&control, || run_point(point));
+            let result = run_point(point, &ctx);
             if cancelled() && result.status == Status::Failed {
                 return;
             }

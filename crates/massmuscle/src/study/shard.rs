@@ -290,7 +290,7 @@ pub fn run_shard(
     // Written before any point runs, so that a shard killed mid-way is
     // still known to merge (which then names its missing points).
     write_manifest(&folder, &manifest)?;
-    let run = run_journal(spec, &folder, &|i| shard.contains(i), opts.jobs, progress)?;
+    let run = run_journal(spec, &folder, &|i| shard.contains(i), opts, progress)?;
     let wall_seconds = start.elapsed().as_secs_f64();
     manifest.done = run.results.len();
     manifest.complete = true;

@@ -5,9 +5,9 @@
 //! on it: the step is retaken so that it ends exactly at the event, and the
 //! state there is as accurate as at any step end.
 
-use super::control::current_t_eval;
-use crate::solve::events::brent_root;
-use crate::solve::{OdeSystem, Piecewise, Radau5, RadauOptions, SolverError, SolverStats};
+use super::context::RunContext;
+use super::events::brent_root;
+use super::{OdeSystem, Piecewise, Radau5, RadauOptions, SolverError, SolverStats};
 
 /// Which sign change of `g` counts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -42,7 +42,7 @@ pub struct Event<'a> {
     pub accept: Option<RootCondition<'a>>,
 }
 
-pub use crate::solve::trajectory::Trajectory;
+pub use super::trajectory::Trajectory;
 
 /// How the loop ended.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -85,7 +85,8 @@ pub struct LoopResult {
 }
 
 /// Integrates `sys` from `(0, y0)` to `t_final` through its breakpoints,
-/// watching `events`; `on_event(k, t, y)` is called at every located event
+/// watching `events`, under `ctx` (its cancel flag, recording and requested
+/// sample times); `on_event(k, t, y)` is called at every located event
 /// `k` (terminal or not) after landing on it. The integrator also ends a
 /// step exactly at each of `stops` (sorted times where the protocol needs
 /// the quadratures, e.g. cycle ends) and carries on from there without a
@@ -95,10 +96,10 @@ pub fn run_events<S: OdeSystem + Piecewise>(
     sys: &S,
     y0: &[f64],
     t_final: f64,
-    opts: RadauOptions,
+    mut opts: RadauOptions,
     events: &[Event<'_>],
     stops: &[f64],
-    record: bool,
+    ctx: &RunContext,
     mut on_event: impl FnMut(usize, f64, &[f64]),
 ) -> Result<LoopResult, LoopError> {
     // A failure hands back the samples recorded so far.
@@ -108,6 +109,10 @@ pub fn run_events<S: OdeSystem + Piecewise>(
         y: y.to_vec(),
         trajectory: traj.take().map(Box::new),
     };
+    if opts.cancel.is_none() {
+        opts.cancel = ctx.cancel.clone();
+    }
+    let record = ctx.record;
     sys.enter_piece(0.0);
     let next_stop = |t: f64| stops.iter().copied().find(|&s| s > t);
     let bound = |t: f64| {
@@ -117,7 +122,7 @@ pub fn run_events<S: OdeSystem + Piecewise>(
     let mut at_stops = Vec::new();
     let mut ode =
         Radau5::new(sys, 0.0, y0, bound(0.0), opts).map_err(|e| fail(e, 0.0, y0, &mut None))?;
-    let t_eval = if record { current_t_eval() } else { None };
+    let t_eval = if record { ctx.t_eval.clone() } else { None };
     let mut traj = record.then(|| Trajectory {
         dim: sys.dim(),
         quadratures: sys.quadrature_dim(),
