@@ -407,7 +407,8 @@ fn simulate<'py>(
         .and_then(|c| c.resolve())
         .map_err(|e| config_error(&e, Names::Python))?;
     if let Some(times) = &t_eval {
-        RunContext::check_t_eval(times, "t_eval").map_err(|e| config_error(&e, Names::Python))?;
+        massmuscle::config::check_t_eval(times, "t_eval")
+            .map_err(|e| config_error(&e, Names::Python))?;
     }
     let t_eval: Option<Arc<[f64]>> = t_eval.map(Arc::from);
     let start = std::time::Instant::now();

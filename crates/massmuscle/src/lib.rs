@@ -10,10 +10,25 @@
 //! strain rate; the maximum strain rate of a contraction is its most
 //! negative value.
 //!
-//! Layers, each depending only on those above it:
-//! [`config`] (input) -> [`model`] (the ODE system) -> [`solve`] (a generic
-//! stiff integrator) -> [`protocol`] (simulations I and II, metrics) ->
-//! [`study`] (grids and sweeps) -> [`output`] (files and figures).
+//! Layers, lowest first; each imports only from the layers before it (the
+//! test `tests/layers.rs` reads the sources and fails on an import against
+//! this order, also between the files of a layer):
+//!
+//! 1. [`solve`]: a generic stiff integrator (Radau IIA, banded algebra),
+//!    the event loop that drives it through breakpoints and events, and
+//!    the explicit [`RunContext`] (cancel, recording, sample times); it
+//!    knows no muscle.
+//! 2. [`error`]: the error types (bad input, a failed run, I/O).
+//! 3. [`model`]: the muscle as an ODE system: the laws behind one
+//!    [`model::Curve`] interface, what drives and holds the chain, the
+//!    validated [`MuscleSpec`] with its bounds, and the [`Chain`].
+//! 4. [`config`]: the one list of keys and their validation into a plan.
+//! 5. [`protocol`]: the experiments (simulations I and II, length control)
+//!    and their metrics.
+//! 6. [`output`]: summaries, time series, run folders and (feature
+//!    `figures`) figures.
+//! 7. [`study`] (feature `batch`): grids, sweeps, journals, locks, shards,
+//!    Slurm and the study reports.
 
 #![warn(missing_docs)]
 // Index loops in the numerical kernels mirror the formulas they implement

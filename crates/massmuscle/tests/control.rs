@@ -117,12 +117,12 @@ fn requested_times_come_from_the_dense_output_and_change_nothing_else() {
 
 #[test]
 fn bad_requested_times_are_refused_naming_the_key() {
-    let e = RunContext::check_t_eval(&[0.0, 0.2, 0.1], "t_eval").unwrap_err();
+    let e = massmuscle::config::check_t_eval(&[0.0, 0.2, 0.1], "t_eval").unwrap_err();
     assert_eq!(e.field, "t_eval");
     assert!(e.to_string().contains("element 3 of 3"), "{e}");
-    assert!(RunContext::check_t_eval(&[-1.0], "t_eval").is_err());
-    assert!(RunContext::check_t_eval(&[f64::NAN], "t_eval").is_err());
-    assert!(RunContext::check_t_eval(&[0.0, 0.0, 1.0], "t_eval").is_ok());
+    assert!(massmuscle::config::check_t_eval(&[-1.0], "t_eval").is_err());
+    assert!(massmuscle::config::check_t_eval(&[f64::NAN], "t_eval").is_err());
+    assert!(massmuscle::config::check_t_eval(&[0.0, 0.0, 1.0], "t_eval").is_ok());
 }
 
 #[test]

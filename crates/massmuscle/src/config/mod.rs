@@ -293,6 +293,34 @@ pub struct SimulationPlan {
     pub strain_file: Option<String>,
 }
 
+/// Checks the requested sample times of a [`crate::solve::RunContext`]
+/// (the message names `key`).
+pub fn check_t_eval(t_eval: &[f64], key: &str) -> Result<(), ConfigError> {
+    const ALLOWED: &str = "finite times >= 0 in s, in non-decreasing order";
+    for (k, &t) in t_eval.iter().enumerate() {
+        if !t.is_finite() || t < 0.0 {
+            return Err(ConfigError::new(
+                key,
+                format!("{t} (element {} of {})", k + 1, t_eval.len()),
+                ALLOWED,
+            ));
+        }
+        if k > 0 && t < t_eval[k - 1] {
+            return Err(ConfigError::new(
+                key,
+                format!(
+                    "{t} after {} (element {} of {})",
+                    t_eval[k - 1],
+                    k + 1,
+                    t_eval.len()
+                ),
+                ALLOWED,
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Reads a user's input file: a regular file of at most
 /// [`MAX_INPUT_BYTES`], as UTF-8. `key` names the setting that gave it.
 pub fn read_input_file(path: &Path, key: &str) -> Result<String, ConfigError> {

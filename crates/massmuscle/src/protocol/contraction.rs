@@ -1,6 +1,6 @@
 //! One contraction from a rest state (simulations I and II): the velocity
 //! peak of the free end and the strain limit as events on the generic
-//! event loop ([`super::events`]), which locates each on the dense output
+//! event loop ([`crate::solve::run_events`]), which locates each on the dense output
 //! and lands on it.
 
 use super::metrics::Energetics;

@@ -5,7 +5,6 @@
 //! the dense output (`t_eval`).
 
 use super::Cancel;
-use crate::error::ConfigError;
 use std::sync::Arc;
 
 /// A run's non-physical options; the default records nothing and cannot
@@ -44,32 +43,5 @@ impl RunContext {
     /// Whether the cancel flag is set.
     pub fn is_cancelled(&self) -> bool {
         self.cancel.as_ref().is_some_and(Cancel::is_cancelled)
-    }
-
-    /// Checks `t_eval` (the message names `key`).
-    pub fn check_t_eval(t_eval: &[f64], key: &str) -> Result<(), ConfigError> {
-        const ALLOWED: &str = "finite times >= 0 in s, in non-decreasing order";
-        for (k, &t) in t_eval.iter().enumerate() {
-            if !t.is_finite() || t < 0.0 {
-                return Err(ConfigError::new(
-                    key,
-                    format!("{t} (element {} of {})", k + 1, t_eval.len()),
-                    ALLOWED,
-                ));
-            }
-            if k > 0 && t < t_eval[k - 1] {
-                return Err(ConfigError::new(
-                    key,
-                    format!(
-                        "{t} after {} (element {} of {})",
-                        t_eval[k - 1],
-                        k + 1,
-                        t_eval.len()
-                    ),
-                    ALLOWED,
-                ));
-            }
-        }
-        Ok(())
     }
 }

@@ -123,9 +123,10 @@ pub trait OdeSystem {
     }
 
     /// Number of quadrature outputs `q' = g(t, y)` integrated alongside the
-    /// solution (work, energy, ...). They do not feed back into `f`, are
-    /// integrated with the same Radau weights (so to the same order) and
-    /// take no part in error control.
+    /// solution (work, energy, ...). They do not feed back into `f` and are
+    /// integrated with the same Radau weights (so to the same order); they
+    /// take part in error control only where
+    /// [`RadauOptions::quadrature_atol`] puts them under it.
     fn quadrature_dim(&self) -> usize {
         0
     }

@@ -65,6 +65,10 @@ pub struct RadauOptions {
     /// Polled before every step attempt: once set, [`Radau5::step`] fails
     /// with [`SolverError::Cancelled`].
     pub cancel: Option<Cancel>,
+    /// Stopping tolerance of the Newton iterations relative to the error
+    /// test (RADAU5's `FNEWT`); `None`: RADAU5's default
+    /// `max(10 uround / rtol', min(0.03, sqrt(rtol')))` of the mapped `rtol'`.
+    pub newton_tolerance: Option<f64>,
 }
 
 impl Default for RadauOptions {
@@ -83,6 +87,7 @@ impl Default for RadauOptions {
             predictive_controller: true,
             quadrature_atol: None,
             linear_algebra: LinearAlgebra::Auto,
+            newton_tolerance: None,
             cancel: None,
         }
     }
@@ -370,7 +375,9 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
                 rtol * a / opts.rtol
             })
             .collect();
-        let fnewt = (10.0 * UROUND / rtol).max(0.03f64.min(rtol.sqrt()));
+        let fnewt = opts
+            .newton_tolerance
+            .unwrap_or_else(|| (10.0 * UROUND / rtol).max(0.03f64.min(rtol.sqrt())));
         let mut f0 = vec![0.0; n];
         sys.rhs_at_accepted(t0, y0, &mut f0)
             .map_err(SolverError::InitialState)?;

@@ -9,7 +9,7 @@
 //! rewritten (atomically) as the header and one record per point, in
 //! spec order.
 
-use super::runner::PointResult;
+use super::point::PointResult;
 use super::spec::{value_text, SweepSpec};
 use crate::error::Error;
 use crate::output::write_atomic;

@@ -422,11 +422,7 @@ pub fn merge_shards(dirs: &[PathBuf], out: Option<&Path>) -> Result<MergeReport,
     // journal (a local `sweep` into it resumes every point), table and
     // manifest.
     let _lock = prepare_folder(&spec, &spec_text, &out, false)?;
-    super::journal::compact(
-        &out.join(JOURNAL),
-        &super::shard::spec_hash(&spec),
-        &results,
-    )?;
+    super::journal::compact(&out.join(JOURNAL), &super::spec::spec_hash(&spec), &results)?;
     let jobs: usize = manifests.iter().map(|m| m.jobs).sum();
     let mut extra = serde_json::Map::new();
     extra.insert("shards".into(), count.into());

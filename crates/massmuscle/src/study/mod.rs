@@ -12,6 +12,7 @@ pub mod journal;
 pub mod limits;
 pub mod lock;
 pub mod merge;
+pub mod point;
 pub mod report;
 pub mod runner;
 pub mod shard;
@@ -20,11 +21,8 @@ pub mod spec;
 pub mod workloops;
 
 pub use merge::{merge_shards, MergeReport};
-pub use report::{run_study, study_spec, StudyReport};
+pub use report::{run_study, StudyReport};
 pub use runner::{run_sweep, PointResult, SweepOptions, SweepReport};
 pub use shard::{run_shard, run_study_shard, Shard, ShardReport, ShardWork};
 pub use slurm::{write_slurm_scripts, SlurmJob, SlurmOptions, SlurmScripts};
-pub use spec::{SweepPoint, SweepSpec};
-
-/// The study's embedded default spec (also shipped as `examples/study.toml`).
-pub const STUDY_SPEC: &str = include_str!("study.toml");
+pub use spec::{study_spec, SweepPoint, SweepSpec, STUDY_SPEC};

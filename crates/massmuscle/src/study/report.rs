@@ -2,8 +2,7 @@
 //! `report.md`.
 
 use super::runner::{run_sweep_holding_lock, PointResult, SweepOptions, SweepReport};
-use super::spec::SweepSpec;
-use super::STUDY_SPEC;
+use super::spec::{study_spec, SweepSpec};
 use crate::config::SimulationConfig;
 use crate::error::Error;
 use crate::model::Chain;
@@ -17,11 +16,6 @@ use std::time::Instant;
 
 /// Time span of the Figure S1 run, s.
 pub const FIGURE_S1_T_END: f64 = 0.02;
-
-/// The study's spec text with `masses` set to `masses`.
-pub fn study_spec(masses: usize) -> String {
-    STUDY_SPEC.replace("masses = 16", &format!("masses = {masses}"))
-}
 
 /// What `run_study` produced.
 #[derive(Debug)]

@@ -5,15 +5,13 @@
 
 use super::journal;
 use super::lock::FolderLock;
+pub use super::point::PointResult;
 use super::spec::{describe, value_text, SweepPoint, SweepSpec};
 use crate::config::ProtocolKind;
 use crate::error::{ConfigError, Error};
 use crate::output::{write_atomic, SIGN_CONVENTION};
-use crate::protocol::{
-    metric_kind, simulate_in, Energetics, MetricKind, Metrics, ShorteningMetrics, Status,
-};
+use crate::protocol::{metric_kind, simulate_in, MetricKind, Metrics, ShorteningMetrics, Status};
 use crate::solve::{Cancel, RunContext, SolverStats};
-use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -26,33 +24,6 @@ pub const INTERRUPTED: &str = "interrupted";
 
 /// The copy of the spec that produced a folder.
 pub const SPEC_COPY: &str = "spec.toml";
-
-/// The result of one point, as journalled and tabulated.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PointResult {
-    /// Position in the spec's order.
-    pub index: usize,
-    /// Values of the swept keys, as text.
-    pub coordinates: Vec<(String, String)>,
-    /// Muscle mass, kg.
-    pub mass_kg: f64,
-    /// `I` (isotonic), `II` (prestretch), or the protocol's name.
-    pub simulation: String,
-    /// Which metrics the protocol produces (known even when it failed).
-    pub kind: MetricKind,
-    /// What the protocol measured (`None` when the point failed).
-    pub metrics: Option<Metrics>,
-    /// Work, metabolic energy and efficiency, where the protocol reports them.
-    pub energetics: Option<Energetics>,
-    /// How to read the metrics, or [`Status::Failed`].
-    pub status: Status,
-    /// Why a point failed, or a note on an unusual status.
-    pub message: String,
-    /// Solver counters of the point.
-    pub stats: SolverStats,
-    /// Wall time of the point, s.
-    pub wall_seconds: f64,
-}
 
 /// How to run a sweep.
 #[derive(Debug, Clone, Default)]
@@ -259,7 +230,7 @@ pub(crate) fn prepare_folder(
     };
     let (hash, records) = journal::header(&journal_path)?;
     let foreign = spec_on_disk == Some(false)
-        || hash.is_some_and(|h| h != super::shard::spec_hash(spec))
+        || hash.is_some_and(|h| h != super::spec::spec_hash(spec))
         || (spec_on_disk.is_none() && records);
     if foreign {
         if !force {
@@ -311,7 +282,7 @@ pub(crate) fn run_journal(
 ) -> Result<JournalRun, Error> {
     let jobs = opts.jobs;
     let journal_path = dir.join(JOURNAL);
-    let hash = super::shard::spec_hash(spec);
+    let hash = super::spec::spec_hash(spec);
     let loaded = journal::load(&journal_path, spec)?;
     let notes = loaded.notes;
     let mut done = loaded.done;

@@ -11,8 +11,9 @@
 //! shards (the study's protocol alternates I/II, so at `N = 2` one shard
 //! would get every costly simulation II).
 
-use super::report::study_spec;
 use super::runner::{prepare_folder, run_journal, PointResult, SweepOptions};
+pub use super::spec::spec_hash;
+use super::spec::study_spec;
 use super::spec::SweepSpec;
 use crate::error::{ConfigError, Error};
 use crate::output::write_atomic;
@@ -146,18 +147,6 @@ impl std::fmt::Display for Shard {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{}/{}", self.index, self.count)
     }
-}
-
-/// FNV-1a (64 bits) of a spec's canonical text, as `fnv1a64:` and 16 hex
-/// digits: a short name for "the same points" (merge compares the
-/// canonical texts themselves).
-pub fn spec_hash(spec: &SweepSpec) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in spec.canonical().bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    format!("fnv1a64:{h:016x}")
 }
 
 /// What a sharded run is a part of.
@@ -385,7 +374,7 @@ mod tests {
     fn a_key_cycling_with_the_shard_count_is_spread_over_the_shards() {
         // The study alternates protocol I/II: with 2 shards each must get
         // both protocols in equal numbers.
-        let spec = SweepSpec::parse(super::super::STUDY_SPEC).unwrap();
+        let spec = SweepSpec::parse(crate::study::spec::STUDY_SPEC).unwrap();
         for count in [2, 4, 5, 10] {
             for index in 0..count {
                 let shard = Shard::new(index, count).unwrap();

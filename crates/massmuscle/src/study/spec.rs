@@ -210,13 +210,33 @@ pub fn value_text(v: &Value) -> String {
     }
 }
 
+/// FNV-1a (64 bits) of a spec's canonical text, as `fnv1a64:` and 16 hex
+/// digits: a short name for "the same points" (merge compares the
+/// canonical texts themselves).
+pub fn spec_hash(spec: &SweepSpec) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in spec.canonical().bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("fnv1a64:{h:016x}")
+}
+
+/// The study's embedded default spec (also shipped as `examples/study.toml`).
+pub const STUDY_SPEC: &str = include_str!("study.toml");
+
+/// The study's spec text with `masses` set to `masses`.
+pub fn study_spec(masses: usize) -> String {
+    STUDY_SPEC.replace("masses = 16", &format!("masses = {masses}"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn the_study_spec_has_900_points_in_spec_order() {
-        let spec = SweepSpec::parse(super::super::STUDY_SPEC).unwrap();
+        let spec = SweepSpec::parse(crate::study::spec::STUDY_SPEC).unwrap();
         assert_eq!(spec.points.len(), 2 * 9 * 25 * 2);
         let first = &spec.points[0];
         assert_eq!(
