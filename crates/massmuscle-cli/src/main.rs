@@ -27,6 +27,7 @@ macro_rules! eprintln {
 
 mod cluster_cmd;
 mod exit;
+mod serve;
 mod study_cmd;
 
 /// Mass-enhanced Hill-type muscle simulations: a chain of point masses
@@ -62,6 +63,9 @@ enum Command {
     /// List every simulation key (TOML key, flag and Python argument) with
     /// its unit, default and allowed values.
     Keys(KeysArgs),
+    /// A local web explorer of the chain: a page and a JSON API on
+    /// 127.0.0.1 that run the same simulations (see docs/explorer.md).
+    Serve(serve::ServeArgs),
 }
 
 /// Arguments of `massmuscle keys`.
@@ -72,20 +76,22 @@ struct KeysArgs {
     format: String,
 }
 
+/// Every key of [`KEYS`] as JSON objects (`keys --format json` and the
+/// explorer's `GET /api/keys`).
+pub(crate) fn keys_json() -> Vec<serde_json::Value> {
+    KEYS.iter()
+        .map(|k| {
+            serde_json::json!({
+                "name": k.name, "python_name": k.python_name(), "python_type": k.kind.python_type(),
+                "unit": k.unit, "default": k.default, "range": k.range, "group": k.group, "doc": k.description(),
+            })
+        })
+        .collect()
+}
+
 fn keys(args: &KeysArgs) -> Result<(), Error> {
     let text = match args.format.as_str() {
-        "json" => {
-            let list: Vec<serde_json::Value> = KEYS
-                .iter()
-                .map(|k| {
-                    serde_json::json!({
-                        "name": k.name, "python_name": k.python_name(), "python_type": k.kind.python_type(),
-                        "unit": k.unit, "default": k.default, "range": k.range, "group": k.group, "doc": k.description(),
-                    })
-                })
-                .collect();
-            serde_json::to_string_pretty(&list).expect("JSON of plain values") + "\n"
-        }
+        "json" => serde_json::to_string_pretty(&keys_json()).expect("JSON of plain values") + "\n",
         _ => massmuscle::config::keys::markdown_table(),
     };
     print!("{text}");
@@ -297,6 +303,22 @@ fn force_velocity(args: &ForceVelocityArgs) -> Result<(), Error> {
     Ok(())
 }
 
+/// One simulation as `simulate` runs it (and the explorer's
+/// `POST /api/simulate`): the work estimate's check, the run under
+/// `control`, and its wall time in s.
+pub(crate) fn run_simulation(
+    plan: &massmuscle::config::SimulationPlan,
+    record: bool,
+    force: bool,
+    control: &massmuscle::protocol::RunControl,
+) -> Result<(massmuscle::Outcome, f64), Error> {
+    let estimate = massmuscle::study::limits::estimate_seconds(plan);
+    massmuscle::study::limits::check_work(estimate, force, "this simulation")?;
+    let start = Instant::now();
+    let outcome = massmuscle::protocol::simulate_with(plan, record, control)?;
+    Ok((outcome, start.elapsed().as_secs_f64()))
+}
+
 fn simulate(args: &SimulateArgs) -> Result<(), Error> {
     let plan = args.sim.to_config()?.resolve()?;
     let target = args
@@ -304,11 +326,12 @@ fn simulate(args: &SimulateArgs) -> Result<(), Error> {
         .as_deref()
         .map(|dir| massmuscle::output::atomic::check_target(dir, args.force))
         .transpose()?;
-    let estimate = massmuscle::study::limits::estimate_seconds(&plan);
-    massmuscle::study::limits::check_work(estimate, args.force, "this simulation")?;
-    let start = Instant::now();
-    let outcome = massmuscle::simulate(&plan, args.out.is_some())?;
-    let wall = start.elapsed().as_secs_f64();
+    let (outcome, wall) = run_simulation(
+        &plan,
+        args.out.is_some(),
+        args.force,
+        &massmuscle::protocol::RunControl::default(),
+    )?;
     // A failed write still prints the summary; the error comes after it.
     let written = match (&args.out, target) {
         (Some(dir), Some(target)) => {
@@ -402,6 +425,7 @@ fn main() -> ExitCode {
         Command::Merge(args) => cluster_cmd::merge(args),
         Command::Keys(args) => keys(args),
         Command::ForceVelocity(args) => force_velocity(args),
+        Command::Serve(args) => serve::serve(args),
     };
     exit::finish(result)
 }
