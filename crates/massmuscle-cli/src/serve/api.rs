@@ -162,6 +162,7 @@ fn route(state: &State, request: &mut Request) -> Result<Reply, ApiError> {
         ),
         "/style.css" => get(&method, Reply::text("text/css; charset=utf-8", STYLE_CSS)),
         "/api/keys" => get(&method, Reply::json(200, &keys())),
+        "/api/presets" => get(&method, Reply::json(200, &presets())),
         "/api/check" => check(&post(request)?),
         "/api/simulate" => {
             let id = run_id(request);
@@ -269,6 +270,63 @@ fn keys() -> Value {
         },
         "version": massmuscle::VERSION,
     })
+}
+
+/// The examples the presets are (the same files as `examples/`).
+const WORK_LOOP_TOML: &str = include_str!("../../../../examples/work_loop.toml");
+const ISOMETRIC_TENDON_TOML: &str = include_str!("../../../../examples/isometric_tendon.toml");
+
+/// `GET /api/presets`: the seed's muscles (scale 1, the rat plantaris of
+/// 1.05 g, to scale 25, 16.33 kg) at activation 1 and 0.2; the work loop
+/// and the isometric contraction through a tendon of `examples/`; the
+/// force-velocity curve as a sweep of the load (the loads of
+/// `massmuscle force-velocity`).
+pub(crate) fn presets() -> Value {
+    let mut list = vec![];
+    for (scale, what) in [
+        (1, "rat plantaris"),
+        (5, "cat-sized"),
+        (10, "human-sized"),
+        (25, "elephant-sized"),
+    ] {
+        for q in [1.0, 0.2] {
+            let mass = massmuscle::config::SimulationConfig {
+                scale: Some(scale as f64),
+                ..Default::default()
+            }
+            .resolve()
+            .map(|p| p.muscle.mass())
+            .unwrap_or(f64::NAN);
+            let shown = if mass < 1.0 {
+                format!("{:.3} g", mass * 1e3)
+            } else {
+                format!("{mass:.2} kg")
+            };
+            list.push(json!({
+                "group": "Seed muscles (simulation I)",
+                "name": format!("{what}, {shown} (scale {scale}), activation {q}"),
+                "keys": {"scale": scale, "activation": q},
+            }));
+        }
+    }
+    for (name, text) in [
+        ("work loop (examples/work_loop.toml)", WORK_LOOP_TOML),
+        ("isometric with a tendon (examples/isometric_tendon.toml)", ISOMETRIC_TENDON_TOML),
+    ] {
+        let keys = text
+            .parse::<toml::Table>()
+            .map(|t| toml_to_json(&toml::Value::Table(t)))
+            .unwrap_or(Value::Null);
+        list.push(json!({"group": "Protocols", "name": name, "keys": keys}));
+    }
+    let loads: Vec<f64> = massmuscle::study::force_velocity::DEFAULT_LOADS.to_vec();
+    list.push(json!({
+        "group": "Protocols",
+        "name": "force-velocity curve (a sweep of the load, activation 1)",
+        "keys": {},
+        "sweep": {"key": "load", "values": loads, "metric": "max_strain_rate"},
+    }));
+    json!({ "presets": list })
 }
 
 /// A request's simulation: the configuration, the keys as given (TOML
