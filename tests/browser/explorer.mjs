@@ -107,7 +107,7 @@ try {
   const err = page.locator('.field[data-field="activation"] .err');
   await err.waitFor({ state: "visible", timeout: 20000 });
   const text = await err.textContent();
-  check(`an out-of-range activation is shown beside its field ("${text}")`, text.includes("0 < activation <= 1") && text.startsWith("2"));
+  check(`an out-of-range activation is shown beside its field ("${text}")`, text.includes("0 < activation <= 1") && text.startsWith("activation = 2 "));
   check("the field is marked invalid", await page.$eval("#key-activation", (e) => e.classList.contains("invalid")));
   await page.locator("#side").screenshot({ path: join(shots, "field-error.png") });
   await setText("activation", 0.2);
@@ -118,17 +118,19 @@ try {
     n = await runs();
     await setText("masses", N);
     await waitRuns(n + 1);
-    const times = [], server_ms = [];
+    const times = [], server_ms = [], draw_ms = [];
     for (let i = 0; i < 5; i++) {
       n = await runs();
       const t0 = Date.now();
       await slide("activation", [0.3, 0.5, 0.7, 0.9, 0.4][i]);
       await waitRuns(n + 1);
       times.push(Date.now() - t0);
-      server_ms.push(await page.evaluate(() => window.massmuscleExplorer.timings.at(-1).server_wall_s * 1000));
+      const last = await page.evaluate(() => window.massmuscleExplorer.timings.at(-1));
+      server_ms.push(last.server_wall_s * 1000);
+      draw_ms.push(last.draw_ms);
     }
     const med = (a) => [...a].sort((x, y) => x - y)[(a.length / 2) | 0];
-    console.log(`timing: N = ${N}: slider change to updated plot ${med(times)} ms median of ${times.join(", ")} ms (debounce 120 ms included; simulation on the server ${med(server_ms).toFixed(1)} ms)`);
+    console.log(`timing: N = ${N}: slider change to updated plot ${med(times)} ms median of ${times.join(", ")} ms (debounce 120 ms included; simulation on the server ${med(server_ms).toFixed(1)} ms, drawing ${med(draw_ms).toFixed(1)} ms)`);
     check(`N = ${N}: the plot updated after each slider change`, times.length === 5);
   }
   await page.screenshot({ path: join(shots, "explorer-N256.png"), fullPage: true });
@@ -148,7 +150,8 @@ try {
   await page.selectOption("#preset", wl);
   await waitRuns(n + 1);
   const loops = await page.$$eval("#plot-loop path", (p) => p.length);
-  check(`the work loop preset draws 3 cycles and the kept run (${loops} curves)`, loops === 4);
+  // (The kept run is a free contraction: not overlaid on work loops.)
+  check(`the work loop preset draws its 3 cycles (${loops} curves)`, loops === 3);
   await page.locator("#panel-loop").screenshot({ path: join(shots, "work-loop.png") });
 
   // The force-velocity preset: a sweep of the load.

@@ -311,7 +311,10 @@ pub(crate) fn presets() -> Value {
     }
     for (name, text) in [
         ("work loop (examples/work_loop.toml)", WORK_LOOP_TOML),
-        ("isometric with a tendon (examples/isometric_tendon.toml)", ISOMETRIC_TENDON_TOML),
+        (
+            "isometric with a tendon (examples/isometric_tendon.toml)",
+            ISOMETRIC_TENDON_TOML,
+        ),
     ] {
         let keys = text
             .parse::<toml::Table>()
@@ -902,6 +905,73 @@ fn cancel(state: &State, body: &[u8]) -> Result<Reply, ApiError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A value of each kind, as the page sends it.
+    fn samples(kind: KeyKind) -> Vec<Value> {
+        match kind {
+            KeyKind::Float => vec![json!(0.5), json!(2), json!(-1e-7)],
+            KeyKind::Integer => vec![json!(3), json!(100000)],
+            KeyKind::Bool => vec![json!(false), json!(true)],
+            KeyKind::Choice(words) => words.iter().map(|w| json!(w)).collect(),
+            KeyKind::Path => vec![json!({"name": "t.csv", "content": "time_s,x\n0,0\n"})],
+            KeyKind::FloatOrWord(word) => vec![json!(word), json!(0.1)],
+            KeyKind::Profile => vec![
+                json!(0.5),
+                json!([1, 0.5, 0.25]),
+                json!({"from": 1, "to": 0.5}),
+            ],
+        }
+    }
+
+    #[test]
+    fn every_key_round_trips_from_json_through_the_library_and_back() {
+        for k in KEYS {
+            for v in samples(k.kind) {
+                let body: Map<String, Value> =
+                    [(k.name.to_string(), v.clone())].into_iter().collect();
+                let parsed =
+                    parse_keys(&body).unwrap_or_else(|e| panic!("{}: {}", k.name, e.message));
+                assert!(parsed.config.is_set(k.name), "{}", k.name);
+                let echoed = toml_to_json(&parsed.given[k.name]);
+                let read_back = parsed.config.to_table()[k.name].clone();
+                if k.kind == KeyKind::Path {
+                    // The upload is named by its file name, read from a private copy.
+                    assert_eq!(echoed, json!("t.csv"));
+                    let path = read_back.as_str().unwrap().to_string();
+                    assert_eq!(std::fs::read_to_string(&path).unwrap(), "time_s,x\n0,0\n");
+                    assert!(path.ends_with("t.csv") && path != "t.csv", "{path}");
+                    continue;
+                }
+                // Given and set: the same value, a whole number where the key's
+                // type is real read as that real (the CLI's conversion).
+                let same = |a: &Value, b: &Value| {
+                    a == b || a.as_f64().is_some() && a.as_f64() == b.as_f64()
+                };
+                assert!(same(&echoed, &v), "{}: {v} -> {echoed}", k.name);
+                let library = toml_to_json(&read_back);
+                let numbers = |x: &Value| -> Vec<f64> {
+                    match x {
+                        Value::Array(a) => a.iter().filter_map(Value::as_f64).collect(),
+                        Value::Object(o) => o.values().filter_map(Value::as_f64).collect(),
+                        other => other.as_f64().into_iter().collect(),
+                    }
+                };
+                if v.is_string() || v.is_boolean() {
+                    assert_eq!(library, v, "{}", k.name);
+                } else {
+                    assert_eq!(
+                        numbers(&library),
+                        numbers(&v),
+                        "{}: {v} -> {library}",
+                        k.name
+                    );
+                }
+                // The command's flag text parses to the same value.
+                let cmd = parsed.command();
+                assert!(cmd.contains(&format!("--{} ", k.name)), "{cmd}");
+            }
+        }
+    }
 
     #[test]
     fn shell_words_quote_what_a_shell_would_split() {

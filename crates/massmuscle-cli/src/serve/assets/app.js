@@ -166,7 +166,7 @@ function clearErrors() {
 function showError(err) {
   const field = document.querySelector(`.err[data-err="${err.field}"]`);
   if (field) {
-    field.textContent = `${err.value}: allowed ${err.allowed}`;
+    field.textContent = `${err.field} = ${err.value} is refused; allowed: ${err.allowed}`;
     $("key-" + err.field).classList.add("invalid");
     // Open the group so that the message is seen.
     field.closest("fieldset").classList.remove("closed");
@@ -237,6 +237,7 @@ async function run() {
   }
   clearInterval(ticker);
   const data = await res.json();
+  const parsed = performance.now();
   if (id !== `${app.pageId}-${app.seq}`) return; // a newer run is under way
   clearErrors();
   if (!res.ok) {
@@ -249,7 +250,7 @@ async function run() {
   app.lastKeys = keys;
   draw();
   const plotted = performance.now();
-  const t = { masses: data.series.masses, total_ms: plotted - tInput, request_ms: plotted - started, server_wall_s: data.wall_seconds };
+  const t = { masses: data.series.masses, total_ms: plotted - tInput, request_ms: plotted - started, server_wall_s: data.wall_seconds, draw_ms: plotted - parsed };
   app.timings.push(t);
   setState(
     `run: ${(data.wall_seconds * 1000).toFixed(1)} ms on the server, ${t.request_ms.toFixed(0)} ms to the plot (status ${data.summary.status})`
@@ -275,6 +276,13 @@ function fmt(x) {
   const a = Math.abs(x);
   if (a !== 0 && (a < 1e-3 || a >= 1e5)) return x.toExponential(3);
   return Number(x.toPrecision(5)).toString();
+}
+
+// A tick label: as few digits as the step needs.
+function tickText(x) {
+  const a = Math.abs(x);
+  if (a !== 0 && (a < 1e-3 || a >= 1e5)) return Number.parseFloat(x.toExponential(3)).toExponential();
+  return Number(x.toPrecision(4)).toString();
 }
 
 function svg(tag, attrs = {}, text) {
@@ -319,11 +327,11 @@ function linePlot(id, { series, xlabel, ylabel, marks = [], hlines = [] }) {
   // axes and ticks
   for (const t of niceTicks(x0, x1)) {
     root.append(svg("line", { x1: X(t), x2: X(t), y1: m.t, y2: m.t + ph, stroke: "#eceef1" }));
-    root.append(svg("text", { x: X(t), y: m.t + ph + 14, "text-anchor": "middle" }, fmt(t)));
+    root.append(svg("text", { x: X(t), y: m.t + ph + 14, "text-anchor": "middle" }, tickText(t)));
   }
   for (const t of niceTicks(y0, y1, 5)) {
     root.append(svg("line", { x1: m.l, x2: m.l + pw, y1: Y(t), y2: Y(t), stroke: "#eceef1" }));
-    root.append(svg("text", { x: m.l - 5, y: Y(t) + 4, "text-anchor": "end" }, fmt(t)));
+    root.append(svg("text", { x: m.l - 5, y: Y(t) + 4, "text-anchor": "end" }, tickText(t)));
   }
   root.append(svg("rect", { x: m.l, y: m.t, width: pw, height: ph, fill: "none", stroke: "#555" }));
   root.append(svg("text", { x: m.l + pw / 2, y: H - 6, "text-anchor": "middle" }, xlabel));
@@ -410,10 +418,14 @@ function tooltip(ev, text) {
 // ---------- colour maps
 
 // Diverging: shortening (negative) blue, lengthening red, rest white.
-function diverging(v, vmax) {
-  const s = Math.max(-1, Math.min(1, vmax > 0 ? v / vmax : 0));
+function divergingRgb(v, vmax) {
+  const s = Math.max(-1, Math.min(1, vmax > 0 && Number.isFinite(v) ? v / vmax : 0));
   const a = Math.abs(s);
-  const [r, g, b] = s < 0 ? [255 - 225 * a, 255 - 155 * a, 255 - 35 * a] : [255 - 35 * a, 255 - 215 * a, 255 - 215 * a];
+  return s < 0 ? [255 - 225 * a, 255 - 155 * a, 255 - 35 * a] : [255 - 35 * a, 255 - 215 * a, 255 - 215 * a];
+}
+
+function diverging(v, vmax) {
+  const [r, g, b] = divergingRgb(v, vmax);
   return `rgb(${r | 0},${g | 0},${b | 0})`;
 }
 
@@ -459,7 +471,7 @@ function draw() {
     }
     loops.push({ x, y, label: freq ? `cycle ${c + 1}` : "this run", points: true });
   }
-  app.kept.forEach((r, i) => loops.push({ x: r.length, y: r.end_force, label: r.label, colour: COLOURS[i % COLOURS.length], dash: "4 3", points: true }));
+  app.kept.forEach((r, i) => { if (r.lengthControlled === !!sum.length_control) loops.push({ x: r.length, y: r.end_force, label: r.label, colour: COLOURS[(i + cycles) % COLOURS.length], dash: "4 3", points: true }); });
   linePlot("plot-loop", { series: loops, xlabel: "muscle length (L0)", ylabel: "end force F_end (N)" });
   // Energy terms.
   const energy = [
@@ -499,18 +511,24 @@ function drawHeat() {
   for (const v of f.segment_strain_rate) if (Number.isFinite(v)) vmax = Math.max(vmax, Math.abs(v));
   const t0 = f.t[0], t1 = f.t[nf - 1] > t0 ? f.t[nf - 1] : t0 + 1;
   const X = (t) => m.l + ((t - t0) / (t1 - t0)) * pw;
-  for (let k = 0; k < nf; k++) {
-    const xa = X(k === 0 ? f.t[0] : (f.t[k - 1] + f.t[k]) / 2);
-    const xb = X(k === nf - 1 ? f.t[k] : (f.t[k] + f.t[k + 1]) / 2);
-    for (let j = 0; j < ns; j++) {
-      ctx.fillStyle = diverging(f.segment_strain_rate[k * ns + j], vmax);
-      const ya = m.t + ph - ((j + 1) / ns) * ph;
-      ctx.fillRect(xa, ya, Math.max(1, xb - xa + 0.5), ph / ns + 0.5);
+  // One pixel at a time: each column shows the frame nearest its time
+  // (the frames are the integrator's steps, unevenly spaced).
+  const img = ctx.createImageData(pw, ph);
+  let k = 0;
+  for (let px = 0; px < pw; px++) {
+    const t = t0 + ((px + 0.5) / pw) * (t1 - t0);
+    while (k < nf - 1 && Math.abs(f.t[k + 1] - t) <= Math.abs(f.t[k] - t)) k++;
+    for (let py = 0; py < ph; py++) {
+      const j = Math.min(ns - 1, Math.floor(((ph - py - 0.5) / ph) * ns));
+      const [r, g, b] = divergingRgb(f.segment_strain_rate[k * ns + j], vmax);
+      const o = 4 * (py * pw + px);
+      img.data[o] = r; img.data[o + 1] = g; img.data[o + 2] = b; img.data[o + 3] = 255;
     }
   }
+  ctx.putImageData(img, m.l, m.t);
   ctx.strokeStyle = "#555"; ctx.strokeRect(m.l, m.t, pw, ph);
   ctx.fillStyle = "#1d2430"; ctx.font = "11px system-ui, sans-serif"; ctx.textAlign = "center";
-  for (const t of niceTicks(t0, t1)) ctx.fillText(fmt(t), X(t), m.t + ph + 14);
+  for (const t of niceTicks(t0, t1)) ctx.fillText(tickText(t), X(t), m.t + ph + 14);
   ctx.fillText("time t (s)", m.l + pw / 2, H - 6);
   ctx.textAlign = "right";
   for (const j of niceTicks(1, ns, 4).filter((j) => Number.isInteger(j) && j >= 1)) ctx.fillText(String(j), m.l - 5, m.t + ph - ((j - 0.5) / ns) * ph + 4);
@@ -579,7 +597,10 @@ function drawFrame() {
   const kt = nearestSample(s.t, f.t[k]);
   const F = s.end_force[kt], F0 = sum.muscle.max_isometric_force_n;
   const xe = X(f.x[k * n + n - 1]);
-  const len = Math.max(-100, Math.min(100, (F / F0) * 100));
+  // Scaled to the run's largest |F_end| (the label gives the value).
+  let Fmax = 0;
+  for (const v of s.end_force) if (Number.isFinite(v)) Fmax = Math.max(Fmax, Math.abs(v));
+  const len = Fmax > 0 ? (F / Fmax) * 90 : 0;
   ctx.strokeStyle = "#d62728"; ctx.fillStyle = "#d62728"; ctx.lineWidth = 3;
   ctx.beginPath(); ctx.moveTo(xe, yc + 28); ctx.lineTo(xe - len, yc + 28); ctx.stroke();
   const dir = Math.sign(len) || 1;
@@ -590,10 +611,12 @@ function drawFrame() {
   ctx.strokeStyle = "#555"; ctx.lineWidth = 1;
   ctx.beginPath(); ctx.moveTo(m.l, H - m.b + 10); ctx.lineTo(W - m.r, H - m.b + 10); ctx.stroke();
   ctx.textAlign = "center";
-  for (const t of niceTicks(x0, x1, 6)) { ctx.fillText(fmt(t), X(t), H - m.b + 24); }
+  for (const t of niceTicks(x0, x1, 6)) { ctx.fillText(tickText(t), X(t), H - m.b + 24); }
   ctx.fillText("position x (m)", (W - m.r + m.l) / 2, H - 3);
   ctx.textAlign = "left";
-  ctx.fillText(byRate ? `colour: strain rate (±${fmt(vmax)} 1/s, blue shortening)` : "colour: activation (0 pale .. 1 dark)", W - m.r + 6, yc - 30);
+  ctx.textAlign = "right";
+  ctx.fillText(byRate ? `colour: segment strain rate, ±${fmt(vmax)} 1/s (blue: shortening)` : "colour: segment activation (pale 0 .. dark 1)", W - 8, 14);
+  ctx.fillText("arrow: end force on the chain", W - 8, yc + 32);
   const fe = $("anim-frame");
   fe.dataset.frame = String(k);
   fe.textContent = `frame ${k + 1} / ${f.t.length}`;
@@ -634,7 +657,7 @@ function keep() {
   if (!app.last) return;
   const s = app.last.series;
   const label = Object.entries(app.lastKeys).map(([k, v]) => `${k}=${typeof v === "object" ? "…" : v}`).join(" ") || "defaults";
-  app.kept.push({ label: label.slice(0, 22), t: s.t, strain_rate: s.strain_rate, length: s.length.map((x) => x / s.optimal_length_m), end_force: s.end_force });
+  app.kept.push({ label: label.slice(0, 22), t: s.t, strain_rate: s.strain_rate, length: s.length.map((x) => x / s.optimal_length_m), end_force: s.end_force, lengthControlled: !!app.last.summary.length_control });
   showKept();
   draw();
 }
@@ -735,6 +758,9 @@ function applyPreset(p) {
   if (p.sweep) {
     setForm(p.keys || {});
     $("sweep-key").value = p.sweep.key;
+    $("sweep-from").value = String(p.sweep.values[0]);
+    $("sweep-to").value = String(p.sweep.values[p.sweep.values.length - 1]);
+    $("sweep-n").value = String(p.sweep.values.length);
     $("sweep-metric").value = p.sweep.metric;
     runSweep(p.sweep.values);
   }
