@@ -53,6 +53,11 @@ const runs = () => page.evaluate(() => Number(document.body.dataset.runs || 0));
 async function waitRuns(n, ms = 60000) {
   await page.waitForFunction((n) => Number(document.body.dataset.runs || 0) >= n, n, { timeout: ms });
 }
+// Waits until the plotted run is the one whose command is `cmd` (a run
+// started by an earlier change may finish first).
+async function waitCommand(cmd, ms = 60000) {
+  await page.waitForFunction((c) => document.getElementById("command").textContent === c, cmd, { timeout: ms });
+}
 async function setText(key, value) {
   await page.fill(`#key-${key}`, String(value));
 }
@@ -69,21 +74,22 @@ try {
   check("the first run is plotted", (await runs()) >= 1);
   const fields = await page.$$eval("#form [data-key]", (els) => els.map((e) => e.dataset.key));
   const keys = execFileSync(bin, ["keys", "--format", "json"], { encoding: "utf8" });
-  check("the form has one field per key of `massmuscle keys`", JSON.stringify(fields) === JSON.stringify(JSON.parse(keys).map((k) => k.name)));
+  // (The form lists a group's keys together, so compare as sets.)
+  check("the form has one field per key of `massmuscle keys`", JSON.stringify([...fields].sort()) === JSON.stringify(JSON.parse(keys).map((k) => k.name).sort()));
 
   // Activation and scale changed with the sliders, masses typed.
   let n = await runs();
   await setText("masses", 16);
   await slide("activation", 0.2);
   await slide("scale", 25);
-  await waitRuns(n + 1);
-  await page.waitForFunction(() => document.getElementById("command").textContent.includes("--scale 25"));
+  await waitCommand("massmuscle simulate --json --activation 0.2 --scale 25 --masses 16");
   const shown = await page.$eval("#peak-value", (e) => e.dataset.value);
   const ref = cli(["--masses", "16", "--activation", "0.2", "--scale", "25"]);
   check(`plotted peak ${shown} equals the CLI's max_strain_rate ${ref.max_strain_rate}`, Number(shown) === ref.max_strain_rate);
   const command = await page.$eval("#command", (e) => e.textContent);
   check("the reproduce command names the keys", command === "massmuscle simulate --json --activation 0.2 --scale 25 --masses 16", command);
   await page.screenshot({ path: join(shots, "explorer-elephant-q0.2.png"), fullPage: true });
+  await page.screenshot({ path: join(shots, "explorer-view.png") });
 
   // The animation advances while playing, holds when paused, scrubs.
   const f0 = await page.$eval("#anim-frame", (e) => Number(e.dataset.frame));
@@ -115,9 +121,8 @@ try {
 
   // Slider change to updated plot, N = 16 and N = 256 (median of 5).
   for (const N of [16, 256]) {
-    n = await runs();
     await setText("masses", N);
-    await waitRuns(n + 1);
+    await page.waitForFunction((N) => document.getElementById("command").textContent.endsWith(`--masses ${N}`), N, { timeout: 60000 });
     const times = [], server_ms = [], draw_ms = [];
     for (let i = 0; i < 5; i++) {
       n = await runs();
@@ -140,7 +145,7 @@ try {
   n = await runs();
   await setText("masses", 16);
   await slide("scale", 1);
-  await waitRuns(n + 1);
+  await waitCommand("massmuscle simulate --json --activation 0.4 --scale 1 --masses 16");
   const curves = await page.$$eval("#plot-rate path", (p) => p.length);
   check(`a kept run is overlaid (${curves} curves)`, curves >= 2);
 
@@ -148,7 +153,7 @@ try {
   n = await runs();
   const wl = await page.$$eval("#preset option", (o) => o.find((x) => x.textContent.startsWith("work loop")).value);
   await page.selectOption("#preset", wl);
-  await waitRuns(n + 1);
+  await page.waitForFunction(() => document.getElementById("command").textContent.includes("--protocol sinusoid"), null, { timeout: 60000 });
   const loops = await page.$$eval("#plot-loop path", (p) => p.length);
   // (The kept run is a free contraction: not overlaid on work loops.)
   check(`the work loop preset draws its 3 cycles (${loops} curves)`, loops === 3);

@@ -251,7 +251,10 @@ fn open_browser(url: &str) {
         .stderr(std::process::Stdio::null())
         .spawn()
     {
-        Ok(_) => {}
+        // Reaped on its own thread, so that it leaves no zombie.
+        Ok(mut child) => {
+            std::thread::spawn(move || child.wait());
+        }
         Err(e) => eprintln!("could not open a browser ({program}: {e}); open {url} yourself"),
     }
 }

@@ -40,16 +40,17 @@ function el(tag, attrs = {}, ...children) {
 function buildForm() {
   const form = $("form");
   form.replaceChildren();
-  let group = null;
-  let fs = null;
+  // One fieldset per group, in the order the groups first appear.
+  const groups = new Map();
   for (const k of app.keys) {
-    if (k.group !== group) {
-      group = k.group;
-      fs = el("fieldset", { class: group === "Muscle" ? "" : "closed" });
-      const lg = el("legend", { text: group });
+    let fs = groups.get(k.group);
+    if (!fs) {
+      fs = el("fieldset", { class: k.group === "Muscle" ? "" : "closed" });
+      const lg = el("legend", { text: k.group });
       lg.addEventListener("click", () => fs.classList.toggle("closed"));
       fs.append(lg);
       form.append(fs);
+      groups.set(k.group, fs);
     }
     const id = "key-" + k.name;
     let input;
@@ -573,12 +574,12 @@ function drawFrame() {
   const k = Math.min(app.anim.frame | 0, f.t.length - 1);
   const n = s.masses, ns = s.segments;
   const cv = $("anim"), ctx = cv.getContext("2d");
-  const W = cv.width, H = cv.height, m = { l: 40, r: 120, t: 20, b: 40 };
+  const W = cv.width, H = cv.height, m = { l: 40, r: 150, t: 20, b: 40 };
   ctx.fillStyle = "#fff"; ctx.fillRect(0, 0, W, H);
   const [x0, x1] = extent(f.x);
   const span = x1 - x0 || 1;
   const X = (x) => m.l + ((x - x0) / span) * (W - m.l - m.r);
-  const yc = m.t + 45;
+  const yc = m.t + 60;
   let vmax = 0;
   for (const v of f.segment_strain_rate) if (Number.isFinite(v)) vmax = Math.max(vmax, Math.abs(v));
   const byRate = $("colour-by").value === "rate";
@@ -590,9 +591,13 @@ function drawFrame() {
     ctx.lineWidth = 14;
     ctx.beginPath(); ctx.moveTo(xa, yc); ctx.lineTo(xb, yc); ctx.stroke();
   }
-  const r = Math.max(1.5, Math.min(6, 200 / n));
+  // The masses: dots, or thin ticks when dots would hide the colours.
   ctx.fillStyle = "#1d2430";
-  for (let p = 0; p < n; p++) { ctx.beginPath(); ctx.arc(X(f.x[k * n + p]), yc, r, 0, 2 * Math.PI); ctx.fill(); }
+  for (let p = 0; p < n; p++) {
+    const xp = X(f.x[k * n + p]);
+    if (n <= 64) { ctx.beginPath(); ctx.arc(xp, yc, Math.max(2, Math.min(6, 200 / n)), 0, 2 * Math.PI); ctx.fill(); }
+    else if (p % Math.ceil(n / 64) === 0 || p === n - 1) ctx.fillRect(xp - 0.5, yc - 9, 1, 18);
+  }
   // The end force as an arrow at the free end: tension pulls it toward the fixed end.
   const kt = nearestSample(s.t, f.t[k]);
   const F = s.end_force[kt], F0 = sum.muscle.max_isometric_force_n;
@@ -614,9 +619,10 @@ function drawFrame() {
   for (const t of niceTicks(x0, x1, 6)) { ctx.fillText(tickText(t), X(t), H - m.b + 24); }
   ctx.fillText("position x (m)", (W - m.r + m.l) / 2, H - 3);
   ctx.textAlign = "left";
-  ctx.textAlign = "right";
-  ctx.fillText(byRate ? `colour: segment strain rate, ±${fmt(vmax)} 1/s (blue: shortening)` : "colour: segment activation (pale 0 .. dark 1)", W - 8, 14);
-  ctx.fillText("arrow: end force on the chain", W - 8, yc + 32);
+  ctx.fillStyle = "#555";
+  ctx.fillText(byRate ? `colour: segment strain rate, ±${fmt(vmax)} 1/s (blue: shortening, red: lengthening)` : "colour: segment activation (pale 0 .. dark 1)", m.l, 32);
+  ctx.fillStyle = "#d62728";
+  ctx.fillText("end force", xe + 8, yc + 32);
   const fe = $("anim-frame");
   fe.dataset.frame = String(k);
   fe.textContent = `frame ${k + 1} / ${f.t.length}`;
