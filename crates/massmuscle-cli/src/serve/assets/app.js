@@ -350,7 +350,13 @@ function linePlot(id, { series, xlabel, ylabel, marks = [], hlines = [] }) {
       d += (pen ? "L" : "M") + X(s.x[k]).toFixed(1) + "," + Y(y).toFixed(1);
       pen = true;
     }
-    g.append(svg("path", { d, fill: "none", stroke: s.colour || COLOURS[i % COLOURS.length], "stroke-width": s.width || 1.6, "stroke-dasharray": s.dash || "" }));
+    const colour = s.colour || COLOURS[i % COLOURS.length];
+    g.append(svg("path", { d, fill: "none", stroke: colour, "stroke-width": s.width || 1.6, "stroke-dasharray": s.dash || "" }));
+    if (s.dots) {
+      for (let k = 0; k < s.x.length; k++) {
+        if (s.y[k] !== null && Number.isFinite(s.y[k])) g.append(svg("circle", { cx: X(s.x[k]), cy: Y(s.y[k]), r: 3, fill: colour }));
+      }
+    }
   });
   for (const mk of marks) {
     g.append(svg("circle", { cx: X(mk.x), cy: Y(mk.y), r: 4, fill: "none", stroke: "#000", "stroke-width": 1.5 }));
@@ -710,7 +716,7 @@ async function runSweep(values) {
   const metric = $("sweep-metric").value || "max_strain_rate";
   const ok = data.points.filter((p) => p.summary && typeof p.summary[metric] === "number");
   const unit = (ok[0] && ok[0].summary.units && ok[0].summary.units[metric]) || "";
-  const series = [{ x: ok.map((p) => p.value), y: ok.map((p) => p.summary[metric]), label: metric, points: true }];
+  const series = [{ x: ok.map((p) => p.value), y: ok.map((p) => p.summary[metric]), label: metric, points: true, dots: true }];
   if (metric === "max_strain_rate" && ok.some((p) => typeof p.summary.massless_strain_rate === "number")) {
     series.push({ x: ok.map((p) => p.value), y: ok.map((p) => p.summary.massless_strain_rate), label: "massless", colour: "#d62728", dash: "6 4" });
   }
