@@ -605,3 +605,44 @@ fn the_time_series_download_is_the_file_simulate_out_writes() {
         String::from_utf8(want).unwrap()
     );
 }
+
+#[test]
+fn a_newer_run_with_the_same_id_cancels_the_older_and_stays_cancellable() {
+    let server = Server::start(&["--max-runs", "2"]);
+    let body = long_run().to_string();
+    let send = || {
+        server.request(
+            "POST",
+            "/api/simulate",
+            &[("X-Run-Id", "page-7")],
+            body.as_bytes(),
+        )
+    };
+    // Waits until `n` runs hold slots.
+    let running = |n: u64| {
+        let t = Instant::now();
+        loop {
+            let (_, _, b) = server.request("GET", "/api/status", &[], b"");
+            let v: Value = serde_json::from_slice(&b).unwrap();
+            if v["runs"] == n || t.elapsed() > Duration::from_secs(30) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    };
+    std::thread::scope(|scope| {
+        let older = scope.spawn(send);
+        running(1);
+        let newer = scope.spawn(send);
+        let (s, _, b) = older.join().unwrap();
+        let v: Value = serde_json::from_slice(&b).unwrap();
+        assert_eq!((s, v["error"]["field"].as_str()), (409, Some("run")), "{v}");
+        // The older run's end must not have dropped the newer one's entry.
+        running(1);
+        let (_, c) = server.post("/api/cancel", &json!({"run": "page-7"}));
+        assert_eq!(c["cancelled"], true, "{c}");
+        let (s, _, b) = newer.join().unwrap();
+        let v: Value = serde_json::from_slice(&b).unwrap();
+        assert_eq!((s, v["error"]["field"].as_str()), (409, Some("run")), "{v}");
+    });
+}

@@ -81,7 +81,9 @@ impl ApiError {
     fn from_error(e: Error, slot: Option<&super::Slot<'_>>) -> Self {
         match e {
             Error::Config(c) => Self::config(400, c),
-            Error::Simulation(s) if s.message.contains("cancel") => match slot {
+            // A run whose flag was set ended by it (the solver's only
+            // error once the flag is seen).
+            Error::Simulation(s) if slot.is_some_and(|slot| slot.cancel.is_cancelled()) => match slot {
                 Some(slot) if slot.timed_out() => Self::new(
                     504,
                     "run",
@@ -163,6 +165,10 @@ fn route(state: &State, request: &mut Request) -> Result<Reply, ApiError> {
         "/style.css" => get(&method, Reply::text("text/css; charset=utf-8", STYLE_CSS)),
         "/api/keys" => get(&method, Reply::json(200, &keys())),
         "/api/presets" => get(&method, Reply::json(200, &presets())),
+        "/api/status" => get(
+            &method,
+            Reply::json(200, &json!({"runs": state.running(), "max_runs": state.max_runs()})),
+        ),
         "/api/check" => check(&post(request)?),
         "/api/simulate" => {
             let id = run_id(request);
@@ -181,7 +187,7 @@ fn route(state: &State, request: &mut Request) -> Result<Reply, ApiError> {
             404,
             "path",
             path,
-            "/, /api/keys, /api/check, /api/simulate, /api/sweep, /api/timeseries.csv, /api/cancel",
+            "/, /api/keys, /api/presets, /api/status, /api/check, /api/simulate, /api/sweep, /api/timeseries.csv, /api/cancel",
         )),
     }
 }

@@ -58,6 +58,8 @@ pub struct ServeArgs {
 /// A run in progress: its cancel flag, its deadline, and whether the
 /// deadline (rather than the user) cancelled it.
 struct Running {
+    /// Which slot holds it (an id may be reused by a newer run).
+    serial: u64,
     cancel: Cancel,
     deadline: Instant,
     timed_out: Arc<AtomicBool>,
@@ -76,6 +78,7 @@ pub(crate) struct State {
 pub(crate) struct Slot<'a> {
     state: &'a State,
     id: String,
+    serial: u64,
     /// The run's cancel flag (set by `/api/cancel` or the deadline).
     pub cancel: Cancel,
     timed_out: Arc<AtomicBool>,
@@ -91,7 +94,10 @@ impl Slot<'_> {
 impl Drop for Slot<'_> {
     fn drop(&mut self) {
         if let Ok(mut runs) = self.state.runs.lock() {
-            runs.remove(&self.id);
+            // Only this slot's entry: a newer run may have taken the id.
+            if runs.get(&self.id).is_some_and(|r| r.serial == self.serial) {
+                runs.remove(&self.id);
+            }
         }
         self.state.active.fetch_sub(1, Ordering::AcqRel);
     }
@@ -124,11 +130,12 @@ impl State {
                 Err(now) => n = now,
             }
         }
-        let id = id
-            .unwrap_or_else(|| format!("server-{}", self.next_id.fetch_add(1, Ordering::Relaxed)));
+        let serial = self.next_id.fetch_add(1, Ordering::Relaxed);
+        let id = id.unwrap_or_else(|| format!("server-{serial}"));
         let cancel = Cancel::new();
         let timed_out = Arc::new(AtomicBool::new(false));
         let running = Running {
+            serial,
             cancel: cancel.clone(),
             deadline: Instant::now() + Duration::from_secs_f64(self.max_seconds),
             timed_out: timed_out.clone(),
@@ -142,6 +149,7 @@ impl State {
         Some(Slot {
             state: self,
             id,
+            serial,
             cancel,
             timed_out,
         })
@@ -164,6 +172,11 @@ impl State {
                 r.cancel.cancel();
             }
         }
+    }
+
+    /// The runs holding slots now.
+    pub(crate) fn running(&self) -> usize {
+        self.active.load(Ordering::Acquire)
     }
 
     /// The run limit (for messages).
