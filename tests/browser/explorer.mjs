@@ -7,7 +7,7 @@
 // and N = 256 and saves screenshots in target/browser-screenshots/.
 import { chromium } from "playwright-core";
 import { spawn, execFileSync } from "node:child_process";
-import { mkdtempSync, mkdirSync, rmSync } from "node:fs";
+import { mkdtempSync, mkdirSync, rmSync, readFileSync, writeFileSync } from "node:fs";
 import { tmpdir } from "node:os";
 import { join, resolve, dirname } from "node:path";
 import { fileURLToPath } from "node:url";
@@ -90,6 +90,24 @@ try {
   check("the reproduce command names the keys", command === "massmuscle simulate --json --activation 0.2 --scale 25 --masses 16", command);
   await page.screenshot({ path: join(shots, "explorer-elephant-q0.2.png"), fullPage: true });
   await page.screenshot({ path: join(shots, "explorer-view.png") });
+
+  // Reproduce: the downloads.
+  async function download(button) {
+    const [d] = await Promise.all([page.waitForEvent("download", { timeout: 30000 }), page.click(button)]);
+    const path = join(profile, d.suggestedFilename());
+    await d.saveAs(path);
+    return { name: d.suggestedFilename(), path, bytes: readFileSync(path) };
+  }
+  const cfg = await download("#dl-config");
+  const fromFile = cli(["--config", cfg.path]);
+  check(`the downloaded ${cfg.name} reruns to the plotted peak`, cfg.name === "config.toml" && fromFile.max_strain_rate === Number(shown));
+  const csv = await download("#dl-csv");
+  check("timeseries.csv downloads with its header", csv.name === "timeseries.csv" && csv.bytes.length > 1000, csv.bytes.subarray(0, 80).toString());
+  const svgFile = await download("#dl-svg");
+  check("the figure downloads as SVG", svgFile.bytes.toString("utf8").startsWith("<svg") && svgFile.bytes.toString("utf8").includes("muscle strain rate (1/s)"));
+  const png = await download("#dl-png");
+  writeFileSync(join(shots, "figure-download.png"), png.bytes);
+  check("the figure downloads as PNG", png.bytes.subarray(1, 4).toString() === "PNG" && png.bytes.length > 5000, `${png.bytes.length} bytes`);
 
   // The animation advances while playing, holds when paused, scrubs.
   const f0 = await page.$eval("#anim-frame", (e) => Number(e.dataset.frame));

@@ -360,10 +360,12 @@ function linePlot(id, { series, xlabel, ylabel, marks = [], hlines = [] }) {
   });
   for (const mk of marks) {
     g.append(svg("circle", { cx: X(mk.x), cy: Y(mk.y), r: 4, fill: "none", stroke: "#000", "stroke-width": 1.5 }));
-    g.append(svg("text", { x: X(mk.x) + 6, y: Y(mk.y) - 6 }, mk.label));
+    // The label stays inside the frame (a peak at the end of the run).
+    const right = X(mk.x) > m.l + pw * 0.7;
+    root.append(svg("text", { x: X(mk.x) + (right ? -8 : 8), y: Math.max(m.t + 12, Y(mk.y) - 8), "text-anchor": right ? "end" : "start" }, mk.label));
   }
   // legend
-  const legend = series.map((s, i) => ({ label: s.label, colour: s.colour || COLOURS[i % COLOURS.length], dash: s.dash })).concat(hlines);
+  const legend = series.map((s, i) => ({ label: s.label, colour: s.colour || COLOURS[i % COLOURS.length], dash: s.dash })).concat(hlines.map((h) => ({ ...h, dash: "6 4" })));
   legend.forEach((s, i) => {
     const y = m.t + 12 + i * 16;
     root.append(svg("line", { x1: m.l + pw + 10, x2: m.l + pw + 30, y1: y - 4, y2: y - 4, stroke: s.colour, "stroke-width": 2, "stroke-dasharray": s.dash || "" }));
@@ -668,8 +670,12 @@ function tick(now) {
 function keep() {
   if (!app.last) return;
   const s = app.last.series;
-  const label = Object.entries(app.lastKeys).map(([k, v]) => `${k}=${typeof v === "object" ? "…" : v}`).join(" ") || "defaults";
-  app.kept.push({ label: label.slice(0, 22), t: s.t, strain_rate: s.strain_rate, length: s.length.map((x) => x / s.optimal_length_m), end_force: s.end_force, lengthControlled: !!app.last.summary.length_control });
+  // A short label: the usual keys abbreviated (q activation, N masses).
+  const short = { activation: "q", masses: "N", protocol: "", fibre: "" };
+  const label = Object.entries(app.lastKeys)
+    .map(([k, v]) => (k in short ? (short[k] ? `${short[k]}=` : "") : `${k}=`) + (typeof v === "object" ? "…" : v))
+    .join(" ") || "defaults";
+  app.kept.push({ label: label.length > 24 ? label.slice(0, 23) + "…" : label, t: s.t, strain_rate: s.strain_rate, length: s.length.map((x) => x / s.optimal_length_m), end_force: s.end_force, lengthControlled: !!app.last.summary.length_control });
   showKept();
   draw();
 }
