@@ -305,17 +305,16 @@ fn force_velocity(args: &ForceVelocityArgs) -> Result<(), Error> {
 
 /// One simulation as `simulate` runs it (and the explorer's
 /// `POST /api/simulate`): the work estimate's check, the run under
-/// `control`, and its wall time in s.
+/// `ctx` (its cancel flag and whether it records), and its wall time in s.
 pub(crate) fn run_simulation(
     plan: &massmuscle::config::SimulationPlan,
-    record: bool,
     force: bool,
-    control: &massmuscle::protocol::RunControl,
+    ctx: &massmuscle::RunContext,
 ) -> Result<(massmuscle::Outcome, f64), Error> {
     let estimate = massmuscle::study::limits::estimate_seconds(plan);
     massmuscle::study::limits::check_work(estimate, force, "this simulation")?;
     let start = Instant::now();
-    let outcome = massmuscle::protocol::simulate_with(plan, record, control)?;
+    let outcome = massmuscle::simulate_in(plan, ctx)?;
     Ok((outcome, start.elapsed().as_secs_f64()))
 }
 
@@ -328,9 +327,8 @@ fn simulate(args: &SimulateArgs) -> Result<(), Error> {
         .transpose()?;
     let (outcome, wall) = run_simulation(
         &plan,
-        args.out.is_some(),
         args.force,
-        &massmuscle::protocol::RunControl::default(),
+        &massmuscle::RunContext::recording(args.out.is_some()),
     )?;
     // A failed write still prints the summary; the error comes after it.
     let written = match (&args.out, target) {

@@ -5,7 +5,7 @@
 
 use super::{State, MAX_BODY_BYTES, MAX_SWEEP_POINTS, WORK_LIMIT_SECONDS};
 use massmuscle::config::{KeyKind, SimulationConfig, SimulationPlan, KEYS};
-use massmuscle::protocol::RunControl;
+use massmuscle::RunContext;
 use massmuscle::{ConfigError, Error, Outcome};
 use serde_json::{json, Map, Value};
 use std::io::Read;
@@ -642,11 +642,12 @@ fn run_summary(
     record: bool,
     slot: &super::Slot<'_>,
 ) -> Result<(Outcome, Value, f64), ApiError> {
-    let control = RunControl {
+    let ctx = RunContext {
         cancel: Some(slot.cancel.clone()),
+        record,
         t_eval: None,
     };
-    let (outcome, wall) = crate::run_simulation(plan, record, false, &control)
+    let (outcome, wall) = crate::run_simulation(plan, false, &ctx)
         .map_err(|e| ApiError::from_error(e, Some(slot)))?;
     let summary = massmuscle::output::summary::summary_json(&outcome, wall);
     Ok((outcome, summary, wall))
