@@ -3,7 +3,7 @@
 //! Newton systems, with the plain banded LU, and with a dense LU, across N,
 //! plus whole protocols. Run with
 //! `cargo bench -p massmuscle --bench solvers`; the cross-language
-//! comparison (scipy, CVODE) is `bench/run` (see the README).
+//! comparison (scipy, CVODE) is `bench/run` (see docs/performance.md).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use massmuscle::config::SimulationConfig;

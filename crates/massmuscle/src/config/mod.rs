@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// Default relative tolerance: the peak strain rate is then accurate to
-/// better than 1e-6 relative across the study grid (see the README's
+/// better than 1e-6 relative across the study grid (see docs/performance.md's
 /// convergence table).
 pub const DEFAULT_RTOL: f64 = 1e-8;
 /// Default absolute tolerance, dimensionless: multiplied by `L0` for

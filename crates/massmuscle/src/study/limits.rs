@@ -42,7 +42,7 @@ pub fn jobs(requested: Option<usize>) -> Result<usize, ConfigError> {
 }
 
 /// A deliberately generous estimate of the wall time of one simulation on
-/// one core, s. Measured on this model (see the README's performance
+/// one core, s. Measured on this model (see docs/performance.md's
 /// section): about 150 to 300 accepted steps at the default tolerances,
 /// slowly more at tighter ones (about rtol^-0.1), a few dozen more after
 /// each excitation breakpoint (the integrator restarts there), and per
