@@ -3,7 +3,7 @@
 
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use massmuscle::study::{run_study, run_sweep, SweepOptions, SweepSpec};
+use massmuscle::study::{run_study_with_tolerances, run_sweep, SweepOptions, SweepSpec};
 use massmuscle::Error;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -24,6 +24,12 @@ pub struct StudyArgs {
     /// Worker threads, at most 8 per core [default: one per core].
     #[arg(long)]
     jobs: Option<usize>,
+    /// Relative tolerance of every point of the seed study (as `simulate --rtol`) [default: 1e-8].
+    #[arg(long, value_name = "R")]
+    rtol: Option<f64>,
+    /// Absolute tolerance of every point of the seed study, dimensionless (as `simulate --atol`) [default: 1e-10].
+    #[arg(long, value_name = "A")]
+    atol: Option<f64>,
     /// Discard results of a different spec found in the folder, and run
     /// even if the work estimate exceeds an hour.
     #[arg(long)]
@@ -74,6 +80,13 @@ fn progress_bar(what: &str) -> ProgressBar {
     bar
 }
 
+/// The first of `--rtol`, `--atol` given, as (field, value).
+fn tolerance_flag(args: &StudyArgs) -> Option<(&'static str, f64)> {
+    args.rtol
+        .map(|r| ("rtol", r))
+        .or(args.atol.map(|a| ("atol", a)))
+}
+
 fn check_jobs(jobs: Option<usize>) -> Result<(), Error> {
     massmuscle::study::limits::jobs(jobs)?;
     Ok(())
@@ -89,7 +102,26 @@ fn print_notes(notes: &[String]) {
 pub fn study(args: &StudyArgs) -> Result<(), Error> {
     check_jobs(args.jobs)?;
     if args.name == "workloops" {
+        if let Some((field, value)) = tolerance_flag(args) {
+            return Err(massmuscle::ConfigError::new(
+                field,
+                value,
+                "only with the seed study (the work-loop study sets its own)",
+            )
+            .into());
+        }
         return workloop_study(args);
+    }
+    if args.slurm || args.shard.is_some() {
+        // Shards and their merge rebuild the spec from N alone.
+        if let Some((field, value)) = tolerance_flag(args) {
+            return Err(massmuscle::ConfigError::new(
+                field,
+                value,
+                "not with --shard or --slurm (a local study only)",
+            )
+            .into());
+        }
     }
     let out = args
         .out
@@ -122,10 +154,11 @@ pub fn study(args: &StudyArgs) -> Result<(), Error> {
         bar.finish_and_clear();
         return Ok(());
     }
-    let report = run_study(&out, masses, &opts, &|done, total| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-    })?;
+    let report =
+        run_study_with_tolerances(&out, masses, args.rtol, args.atol, &opts, &|done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        })?;
     bar.finish_and_clear();
     print_notes(&report.sweep.notes);
     let s = &report.sweep;

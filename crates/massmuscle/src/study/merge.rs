@@ -481,7 +481,7 @@ pub fn merge_shards(dirs: &[PathBuf], out: Option<&Path>) -> Result<MergeReport,
             table,
             notes: vec![],
         };
-        let study = finish_study(&out, masses, sweep, start)?;
+        let study = finish_study(&out, masses, sweep, start, (None, None))?;
         report.wall_seconds = study.wall_seconds;
         report.study = Some(study);
     }

@@ -20,7 +20,9 @@ pub mod spec;
 pub mod workloops;
 
 pub use merge::{merge_shards, MergeReport};
-pub use report::{run_study, study_spec, StudyReport};
+pub use report::{
+    run_study, run_study_with_tolerances, study_spec, study_spec_with_tolerances, StudyReport,
+};
 pub use runner::{run_sweep, PointResult, SweepOptions, SweepReport};
 pub use shard::{run_shard, run_study_shard, Shard, ShardReport, ShardWork};
 pub use slurm::{write_slurm_scripts, SlurmJob, SlurmOptions, SlurmScripts};
