@@ -83,8 +83,10 @@ fn parse(text: &str) -> Vec<Row> {
                     .iter()
                     .map(|c| {
                         let cell = &f[col(c)];
-                        let v = (!cell.is_empty())
-                            .then(|| cell.parse::<f64>().unwrap_or_else(|e| panic!("{c} {cell}: {e}")));
+                        let v = (!cell.is_empty()).then(|| {
+                            cell.parse::<f64>()
+                                .unwrap_or_else(|e| panic!("{c} {cell}: {e}"))
+                        });
                         (c.to_string(), v)
                     })
                     .collect(),
@@ -123,11 +125,17 @@ fn compare(got: &[Row], converged: &[Row]) -> (Vec<String>, Vec<(String, Worst, 
     }
     for (g, c) in got.iter().zip(converged) {
         if g.name != c.name {
-            violations.push(format!("row {} where the converged table has {}", g.name, c.name));
+            violations.push(format!(
+                "row {} where the converged table has {}",
+                g.name, c.name
+            ));
             continue;
         }
         if g.status != c.status {
-            violations.push(format!("{}: status {} (converged {})", g.name, g.status, c.status));
+            violations.push(format!(
+                "{}: status {} (converged {})",
+                g.name, g.status, c.status
+            ));
         }
         for ((col, gv), (_, cv)) in g.values.iter().zip(&c.values) {
             let (bound, absolute) = budget(col, &c.simulation);
@@ -137,14 +145,16 @@ fn compare(got: &[Row], converged: &[Row]) -> (Vec<String>, Vec<(String, Worst, 
                 (Some(a), Some(b)) => (a - b).abs() / b.abs().max(f64::MIN_POSITIVE),
                 _ => f64::INFINITY,
             };
-            // A NaN error is a violation too (`!(error <= bound)`).
-            if !(error <= bound) {
+            // A NaN error is a violation too.
+            if error.is_nan() || error > bound {
                 violations.push(format!(
                     "{}: {col} {gv:?} against {cv:?}: error {error:.3e} > {bound:e}",
                     g.name
                 ));
             }
-            let w = worst.entry((col.clone(), c.simulation.clone())).or_default();
+            let w = worst
+                .entry((col.clone(), c.simulation.clone()))
+                .or_default();
             if error > w.error || w.row.is_empty() {
                 *w = Worst {
                     error,
@@ -175,7 +185,10 @@ fn the_study_at_default_tolerances_is_within_budget_of_the_converged_table() {
     let (violations, worst) = compare(&parse(&text), &converged);
     println!("worst error per column against reference/converged/study.csv:");
     for (column, w, bound) in &worst {
-        println!("  {column:34} {:.2e} (budget {bound:e})  at {}", w.error, w.row);
+        println!(
+            "  {column:34} {:.2e} (budget {bound:e})  at {}",
+            w.error, w.row
+        );
     }
     assert!(
         violations.is_empty(),

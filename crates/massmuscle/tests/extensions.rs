@@ -32,10 +32,15 @@ fn fnv1a(bytes: &[u8]) -> u64 {
     })
 }
 
-/// The study table (every line but the first, which names the version)
-/// must stay byte for byte what the code before the extensions produced:
-/// `massmuscle study` at commit c07688d gave a `study.csv` whose lines 2..
-/// hash to this value (sha256 2c268f60811c6490c6291e8bee0b94cb8694f8bcfff0244ec7d8c865dbed762a).
+/// A tripwire for refactors meant to change nothing: the study table
+/// (every line but the first, which names the version) byte for byte.
+/// Accuracy is judged by `tests/converged.rs` against the converged table;
+/// a solver change that moves results updates this checksum in the same
+/// commit, saying which columns moved and by how much.
+/// Last moved by the order-reduction-aware error control (issue 26): lines
+/// 2.. have sha256 f368e6e0ca68b374b390cd7ce76ec9376e1af3f860ba0632bfb5429e27f70192
+/// (before: 2c268f60811c6490c6291e8bee0b94cb8694f8bcfff0244ec7d8c865dbed762a,
+/// unchanged from commit c07688d to 11ea2b7).
 #[test]
 fn the_study_table_is_bit_for_bit_what_it_was() {
     let dir = tempfile::tempdir().unwrap();
@@ -50,7 +55,7 @@ fn the_study_table_is_bit_for_bit_what_it_was() {
     assert_eq!(rest.lines().count(), 901);
     assert_eq!(
         fnv1a(rest.as_bytes()),
-        0x68bd_278a_2ed7_2f19,
+        0xb241_c37e_1d4e_0e6e,
         "study.csv changed: a deliberate solver change must say so and update this checksum"
     );
 }

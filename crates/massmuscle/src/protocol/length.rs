@@ -42,6 +42,9 @@ pub fn length_control_options(chain: &Chain, plan: &SimulationPlan) -> RadauOpti
     RadauOptions {
         max_newton_iterations: NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL,
         quadrature_atol: Some(quadrature_atol),
+        // Work loop N = 16, rtol 1e-8: 27 % more right-hand sides with it,
+        // for a work error that is no better per cost (issue 26).
+        order_reduction_control: false,
         ..solver_options(chain, &plan.solver, plan.muscle.fibre.epsdot0)
     }
 }

@@ -59,6 +59,14 @@ pub struct RadauOptions {
     /// segment, met all the time near rest) makes the steps crawl, while a
     /// few kinks (one segment's) cost a few rejections.
     pub quadrature_atol: Option<Vec<f64>>,
+    /// Hold the error estimate to a tighter tolerance where it lives in
+    /// moderately stiff components, in which Radau IIA's order drops to its
+    /// stage order and RADAU5's tolerance mapping would let the error
+    /// through (default: on; see `Radau5::order_reduction_factor`). The
+    /// length-controlled protocols turn it off: their metrics are
+    /// quadratures under their own control, and it costs them a quarter
+    /// more right-hand sides for no gain in accuracy per cost.
+    pub order_reduction_control: bool,
     /// Layout of the Newton systems: the second-order reduction when the
     /// system declares it (default), the plain band, or dense.
     pub linear_algebra: LinearAlgebra,
@@ -82,6 +90,7 @@ impl Default for RadauOptions {
             step_ratio_bounds: (0.2, 8.0),
             predictive_controller: true,
             quadrature_atol: None,
+            order_reduction_control: true,
             linear_algebra: LinearAlgebra::Auto,
             cancel: None,
         }
@@ -873,6 +882,9 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             }
             self.scratch = f;
         }
+        if self.opts.order_reduction_control {
+            err *= self.order_reduction_factor(h, err);
+        }
         if !self.quad_atol.is_empty() {
             // A NaN integrand must fail the test, not slip past `max`.
             let quad = self.quadrature_error(h);
@@ -986,6 +998,44 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
         if !self.jac_current {
             self.recompute_jac = true;
         }
+    }
+
+    /// How much tighter than RADAU5's mapped tolerance the estimate in
+    /// `dw_real` must be held, from the stiffness of the components it
+    /// lives in. The mapping `rtol' = 0.1 rtol^(2/3)` assumes the error of
+    /// the order-5 solution is far below the order-3 estimate, true where
+    /// `|h lambda|` is small; in a moderately stiff mode (`|h lambda|` of a
+    /// few, the chain's slow mode late in a run) Radau IIA's order drops
+    /// to its stage order and the error is about the estimate itself. The
+    /// estimate filtered once more, `e2 = (gamma/h) (gamma/h - J)^-1 e`,
+    /// keeps non-stiff components and divides one of stiffness
+    /// `z = -h lambda / gamma` by `1 + z`; so `rho = |e| / |e2|` is about
+    /// `1 + z` of the components that dominate `e`. The exponent of the
+    /// mapping then moves from 2/3 (rho = 1) towards 1 (rho large): the
+    /// factor is `(rtol' / rtol)^(1 - 1/rho^2)`, 1 in non-stiff steps and
+    /// at most `rtol' / rtol` (the user's tolerance unmapped). The power 2
+    /// was measured against 1 and 3 (docs/performance-notes-26.md): 1
+    /// leaves the final-state error above CVODE's at N = 64.
+    fn order_reduction_factor(&mut self, h: f64, err: f64) -> f64 {
+        let loosened = self.rtol / self.opts.rtol;
+        // Nothing to tighten (no loosening, or an estimate at its floor or
+        // not finite, which error_norm turns into a rejection anyway).
+        let applies = loosened > 1.0 && err > 1e-10 && err.is_finite();
+        if !applies {
+            return 1.0;
+        }
+        let g = self.tab.gamma / h;
+        let e2 = &mut self.scratch2;
+        for (e2, e) in e2.iter_mut().zip(&self.dw_real) {
+            *e2 = g * e;
+        }
+        self.newton.solve_real(&mut self.scratch2);
+        let twice = scaled_rms(&self.scratch2, &self.scal);
+        if twice.is_nan() || twice <= 0.0 {
+            return 1.0;
+        }
+        let rho = (err / twice).max(1.0);
+        loosened.powf(1.0 - 1.0 / (rho * rho))
     }
 
     fn estimate_error(&mut self, h: f64) -> f64 {
