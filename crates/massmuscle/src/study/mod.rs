@@ -21,8 +21,8 @@ pub mod spec;
 pub mod workloops;
 
 pub use merge::{merge_shards, MergeReport};
-pub use report::{run_study, StudyReport};
+pub use report::{run_study, run_study_with_tolerances, StudyReport};
 pub use runner::{run_sweep, PointResult, SweepOptions, SweepReport};
 pub use shard::{run_shard, run_study_shard, Shard, ShardReport, ShardWork};
 pub use slurm::{write_slurm_scripts, SlurmJob, SlurmOptions, SlurmScripts};
-pub use spec::{study_spec, SweepPoint, SweepSpec, STUDY_SPEC};
+pub use spec::{study_spec, study_spec_with_tolerances, SweepPoint, SweepSpec, STUDY_SPEC};

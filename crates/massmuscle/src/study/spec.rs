@@ -230,6 +230,21 @@ pub fn study_spec(masses: usize) -> String {
     STUDY_SPEC.replace("masses = 16", &format!("masses = {masses}"))
 }
 
+/// The study's spec text with `masses` set and, when given, the solver
+/// tolerances of every point (`rtol`, `atol`: the `simulate` keys, checked
+/// against their ranges when the spec is parsed).
+pub fn study_spec_with_tolerances(masses: usize, rtol: Option<f64>, atol: Option<f64>) -> String {
+    let mut text = study_spec(masses);
+    // `{:e}` prints the shortest form that reads back as the same f64.
+    if let Some(rtol) = rtol {
+        text.push_str(&format!("rtol = {rtol:e}\n"));
+    }
+    if let Some(atol) = atol {
+        text.push_str(&format!("atol = {atol:e}\n"));
+    }
+    text
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
