@@ -26,14 +26,23 @@ import tempfile as _tempfile
 import types as _types
 import warnings as _warnings
 from dataclasses import dataclass, field, fields as _fields
-from typing import Any, Callable, Dict, List, Literal, Mapping, Optional, Sequence, Tuple, Union
+import functools as _functools
+import inspect as _inspect
+from typing import (
+    TYPE_CHECKING, Any, Callable, Dict, Iterator, KeysView, List, Literal, Mapping, Optional, Sequence,
+    Tuple, TypeVar, Union, ValuesView, ItemsView,
+)
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from . import _core
 from . import curves
-from ._errors import MassmuscleWarning, SimulationError
+from ._errors import MassmuscleWarning, SimulationError, UnknownKeyError
+
+if TYPE_CHECKING:  # only for the annotations: pandas and xarray stay optional
+    import pandas
+    import xarray
 
 __version__: str = _core.__version__
 
@@ -41,7 +50,7 @@ __version__: str = _core.__version__
 WORK_COLUMNS = ("active", "passive", "load", "damping")
 __all__ = [
     "simulate", "force_velocity_curve", "sweep", "merge", "study", "keys", "Result", "Table", "WORK_COLUMNS",
-    "SimulationError", "MassmuscleWarning", "curves", "__version__",
+    "SimulationError", "MassmuscleWarning", "UnknownKeyError", "curves", "__version__", "load",
 ]
 
 
@@ -49,27 +58,22 @@ def __dir__() -> List[str]:
     return sorted(__all__)
 
 
+# The lists below come from the library (massmuscle._core), not copies:
+# the series of a Result, the metrics of every protocol and the statuses.
+_SERIES_INFO = list(_core.series())
 #: Units of the time series (for :meth:`Result.to_dataframe` and
 #: :meth:`Result.to_xarray`).
-UNITS = {
-    "t": "s", "x": "m", "v": "m/s", "a": "m/s^2", "length": "m", "strain_rate": "1/s",
-    "kinetic_energy": "J", "segment_strain": "1", "segment_force": "N", "work": "J",
-    "excitation": "1", "activation": "1", "end_force": "N", "fixed_end_force": "N",
-    "work_on_driven_point": "J", "metabolic_energy": "J", "tendon_strain": "1",
-}
+UNITS: Dict[str, str] = {s["name"]: s["unit"] for s in _SERIES_INFO}
 #: The time series and their dimensions (after ``time``).
-_SERIES = {
-    "x": ("mass",), "v": ("mass",), "a": ("mass",), "length": (), "strain_rate": (),
-    "kinetic_energy": (), "segment_strain": ("segment",), "segment_force": ("segment",),
-    "work": ("work_term",), "excitation": (), "activation": (), "end_force": (),
-    "fixed_end_force": (), "work_on_driven_point": (), "metabolic_energy": (),
-    "tendon_strain": (),
-}
-_STATUS_MESSAGES = {
-    "ok": "the run ended normally",
-    "peak_not_interior": "no interior peak before the run stopped: the metrics are those at its end",
-    "no_shortening": "the free end never moved towards the fixed end",
-    "unreachable": "no prestretch in (0, 0.5] puts the peak at L0: the metrics are the best found",
+_SERIES: Dict[str, Tuple[str, ...]] = {s["name"]: tuple(s["dims"]) for s in _SERIES_INFO if s["name"] != "t"}
+_STATUS_MESSAGES: Dict[str, str] = dict(_core.statuses())
+_METRIC_INFO = list(_core.metrics())
+#: Units of the metrics (Result.metrics) and of the table columns.
+METRIC_UNITS: Dict[str, str] = {
+    **{m["name"]: m["unit"] for m in _METRIC_INFO},
+    **dict(_core.table_columns()),
+    # Derived here from the library's rise times and the excitation onset.
+    "force_rise_time_50_from_onset_s": "s", "force_rise_time_90_from_onset_s": "s",
 }
 
 
@@ -207,6 +211,7 @@ class Result:
             parts.append(f"max_strain_rate_ratio={self.max_strain_rate_ratio:.6g}")
         if self.t_peak is not None:
             parts.append(f"t_peak={self.t_peak:.6g}")
+        parts += _headline(self.metrics)
         if m is not None:
             parts.append(f"masses={m.masses}, mass_kg={m.mass_kg:.4g}")
         parts.append(f"rows={self.t.size}")
@@ -232,11 +237,20 @@ class Result:
     def _series(self) -> Dict[str, np.ndarray]:
         return {k: getattr(self, k) for k in _SERIES if getattr(self, k) is not None}
 
-    def to_dataframe(self):  # -> pandas.DataFrame
+    def _needs_series(self, method: str) -> None:
+        if self.t.size == 0:
+            raise ValueError(
+                f"Result.{method}(): this result has no time series (it was run with "
+                "record=False, which keeps the metrics only); run it again with record=True, "
+                "e.g. massmuscle.simulate(**r.config)")
+
+    def to_dataframe(self) -> "pandas.DataFrame":
         """The time series as a pandas DataFrame indexed by ``time`` (s):
         one column per scalar series, ``x_0 ... x_{N-1}`` (masses),
         ``segment_strain_0 ...`` (segments), ``work_active ...``; units in
-        ``df.attrs["units"]``. Needs pandas."""
+        ``df.attrs["units"]``, the metrics in ``df.attrs["metrics"]``.
+        Needs pandas. Raises ValueError for a ``record=False`` result."""
+        self._needs_series("to_dataframe")
         try:
             import pandas as pd
         except ImportError as e:  # pragma: no cover - depends on the environment
@@ -254,13 +268,31 @@ class Result:
                     units[f"{name}_{label}"] = UNITS[name]
         df = pd.DataFrame(cols, index=pd.Index(self.t, name="time"))
         df.attrs["units"] = {"time": "s", **units}
+        df.attrs["status"] = self.status
+        df.attrs["metrics"] = self._headline_values()
         return df
 
-    def to_xarray(self):  # -> xarray.Dataset
+    def _headline_values(self) -> Dict[str, Any]:
+        """Status aside, every metric and peak value that is set: the
+        free contraction's attributes, then ``metrics`` (lists for the
+        per-cycle arrays)."""
+        out: Dict[str, Any] = {}
+        for name in ("max_strain_rate", "max_strain_rate_ratio", "t_peak", "length_at_peak", "prestretch"):
+            if getattr(self, name) is not None:
+                out[name] = getattr(self, name)
+        for name, value in self.metrics.items():
+            if value is not None:
+                out[name] = value.tolist() if isinstance(value, np.ndarray) else value
+        return out
+
+    def to_xarray(self) -> "xarray.Dataset":
         """The time series as an xarray Dataset with dimensions ``time``,
         ``mass``, ``segment`` and ``work_term`` (the ``WORK_COLUMNS``); units
-        in each variable's ``attrs["units"]``, the metrics in the
-        Dataset's attrs. Needs xarray."""
+        in each variable's ``attrs["units"]``; the status and every metric
+        that is set (``t_peak``, ``work_per_cycle_j`` as an array, ...) in
+        the Dataset's attrs, the metrics' units in ``attrs["units"]``.
+        Needs xarray. Raises ValueError for a ``record=False`` result."""
+        self._needs_series("to_xarray")
         try:
             import xarray as xr
         except ImportError as e:  # pragma: no cover - depends on the environment
@@ -275,21 +307,30 @@ class Result:
             "segment": np.arange(self.segment_strain.shape[1] if self.segment_strain.ndim == 2 else 0),
             "work_term": list(WORK_COLUMNS),
         }
-        attrs = {k: v for k, v in (("status", self.status), ("max_strain_rate", self.max_strain_rate),
-                                    ("t_peak", self.t_peak)) if v is not None}
+        values = self._headline_values()
+        attrs: Dict[str, Any] = {"status": self.status}
+        attrs.update({k: np.asarray(v, dtype=float) if isinstance(v, list) else v for k, v in values.items()})
+        attrs["units"] = {k: _UNIT_OF_RESULT.get(k, METRIC_UNITS.get(k, "")) for k in values}
         return xr.Dataset(data, coords=coords, attrs=attrs)
 
+    def save(self, out: Union[str, _os.PathLike], force: bool = False) -> str:
+        """Write the run folder ``massmuscle simulate --out`` writes
+        (``summary.json``, ``config.toml``, ``timeseries.csv``, ...) into
+        ``out``; :func:`load` reads it back. The folder is written by the
+        library's own writer from a rerun of :attr:`config` (bit for bit the
+        same run: ``simulate(**r.config) == r``), so it is exactly the CLI's.
+        Returns the folder's path."""
+        path = _folder(out)
+        _core.save(dict(self.config), path, force=_flag("force", force))
+        return path
 
-#: The summary fields that are the protocols' metrics (see Result.metrics).
-_METRIC_FIELDS = (
-    "work_per_cycle_j", "mass_specific_work_per_cycle_j_per_kg", "mean_power_per_cycle_w",
-    "metabolic_energy_per_cycle_j", "efficiency_per_cycle", "peak_end_force_n",
-    "t_peak_end_force", "force_rise_time_50_s", "force_rise_time_90_s", "max_end_force_n",
-    "min_end_force_n", "final_end_force_n", "work_j", "metabolic_energy_j", "efficiency",
-)
+
+#: The summary fields that are the protocols' metrics (see Result.metrics;
+#: the free contraction's are Result's attributes).
+_METRIC_FIELDS = tuple(m["name"] for m in _METRIC_INFO if m["kind"] != "shortening")
 
 
-def _metrics(summary: Mapping[str, Any]) -> Dict[str, Any]:
+def _metrics(summary: Mapping[str, Any], onset: Optional[float] = None) -> Dict[str, Any]:
     out: Dict[str, Any] = {}
     for name in _METRIC_FIELDS:
         if name in summary:
@@ -297,12 +338,51 @@ def _metrics(summary: Mapping[str, Any]) -> Dict[str, Any]:
             if isinstance(value, list):
                 value = np.array([np.nan if v is None else v for v in value], dtype=float)
             out[name] = value
+    # The library's rise times count from t = 0; from the excitation's
+    # onset they are the muscle's own (a step at 0.1 s adds 0.1 s to the
+    # former, nothing to the latter).
+    for level in ("50", "90"):
+        since_start = out.get(f"force_rise_time_{level}_s", _ABSENT)
+        if since_start is not _ABSENT:
+            late = since_start is None or onset is None or since_start < onset
+            out[f"force_rise_time_{level}_from_onset_s"] = None if late else since_start - onset
     return out
 
 
+_ABSENT = object()
+
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _keywords_checked(function: _F) -> _F:
+    """``function`` refusing a keyword it does not take with
+    :class:`UnknownKeyError` and the library's suggestions (``activaton``:
+    did you mean activation?); TOML spellings (``"t-end"``) are taken as
+    the Python names. The signature stays exact for type checkers (no
+    ``**kwargs``: mypy catches the typo before the run)."""
+    params = set(_inspect.signature(function).parameters)
+
+    @_functools.wraps(function)
+    def checked(*args: Any, **kwargs: Any) -> Any:
+        given: Dict[str, Any] = {}
+        for name, value in kwargs.items():
+            python = name.replace("-", "_")
+            if python not in params:
+                raise UnknownKeyError(_core.unknown_keyword_message(function.__name__, name))
+            if python in given:
+                raise TypeError(f"{function.__name__}() got the argument '{python}' twice (as {name!r} too)")
+            given[python] = value
+        return function(*args, **given)
+
+    return checked  # type: ignore[return-value]
+
+
 # <generated by scripts/gen-python-keys from _core.keys(); do not edit>
+@_keywords_checked
 def simulate(
     *,
+    config: Union[str, os.PathLike, None] = None,
     fibre: Optional[Literal["slow", "fast"]] = None,
     epsdot0: Optional[float] = None,
     curvature: Optional[float] = None,
@@ -361,7 +441,6 @@ def simulate(
     record: bool = True,
     t_eval: Optional[ArrayLike] = None,
     strict: bool = False,
-    **unknown: Any,
 ) -> Result:
     """Run one simulation: the keys of ``massmuscle simulate`` and of its TOML
     configuration, with ``_`` for ``-`` (``t_end`` for ``t-end``).
@@ -375,6 +454,9 @@ def simulate(
     scalars and arrays are accepted wherever numbers and lists are.
 
     Args:
+        config: a TOML configuration file (``massmuscle simulate
+            --config``): its keys, overridden by the arguments given here;
+            relative input files in it are taken from its folder.
         fibre: Fibre type preset (slow: epsdot0 -5 1/s, k 0.18; fast: -10 1/s,
             0.29). Unit: none. Default: fast. Allowed: "slow" or "fast" (or
             give epsdot0 and curvature).
@@ -563,17 +645,22 @@ def simulate(
     Raises:
         ValueError: a value out of range (the message names the argument,
             the value and what is allowed).
-        TypeError: a keyword that is not a key (with suggestions), or a
-            value of the wrong type.
+        TypeError: a value of the wrong type.
+        UnknownKeyError: a keyword that is not a key (with suggestions; a
+            TypeError, as Python raises for an unexpected keyword, and a
+            ValueError, as a sweep spec's unknown key).
+        FileNotFoundError (and other OSError): an input file (``config``,
+            ``excitation_file``, ``strain_file``) that cannot be read.
         SimulationError: the run failed (``.t`` in s, ``.segment``
             0-based like the columns of ``segment_strain``).
         KeyboardInterrupt: Ctrl-C, within a solver step.
     """
     # </generated>
     given = dict(locals())
-    record = given.pop("record")
-    strict = given.pop("strict")
+    record = _flag("record", given.pop("record"))
+    strict = _flag("strict", given.pop("strict"))
     t_eval = given.pop("t_eval")
+    config_path = given.pop("config")
     if t_eval is not None:
         try:
             times = np.asarray(t_eval, dtype=np.float64)
@@ -584,9 +671,10 @@ def simulate(
         t_eval = times.ravel().tolist()
         if not record:
             raise ValueError("invalid value for `t_eval`: given with record=False (allowed: None, or record=True)")
-    # A keyword that is not a key reaches the core, which raises the
-    # TypeError naming it (with the library's suggestions).
-    given.update(given.pop("unknown"))
+    if config_path is not None:
+        # The file's keys, then the arguments given here over them.
+        given = {**dict(_core.config_file(_os.fspath(config_path))),
+                 **{k: v for k, v in given.items() if v is not None}}
     raw = _core.simulate(given, record=record, t_eval=t_eval)
     result = _result(raw)
     if not result.success:
@@ -597,9 +685,38 @@ def simulate(
     return result
 
 
+#: Units of Result's own metric attributes.
+_UNIT_OF_RESULT = {"max_strain_rate": "1/s", "max_strain_rate_ratio": "1", "t_peak": "s",
+                   "length_at_peak": "L/L0", "prestretch": "1"}
+
+
+#: The metrics a protocol's repr shows: its own (not the energetics).
+_HEADLINE = {m["name"] for m in _METRIC_INFO if m["kind"] in ("work_loop", "isometric", "length_control")}
+
+
+def _headline(metrics: Mapping[str, Any]) -> List[str]:
+    """``name=value`` of a protocol's scalar metrics and of the last cycle
+    of its per-cycle ones (for the repr)."""
+    parts = []
+    for name, value in metrics.items():
+        if name not in _HEADLINE:
+            continue
+        if isinstance(value, np.ndarray):
+            if value.size:
+                parts.append(f"{name}[-1]={value[-1]:.6g}")
+        elif isinstance(value, float):
+            parts.append(f"{name}={value:.6g}")
+    return parts
+
+
 def _result(raw: Dict[str, Any]) -> Result:
     summary = _json.loads(raw.pop("summary"))
     config = raw.pop("config", {})
+    onset = raw.pop("excitation_onset", None)
+    # Input files by absolute path: simulate(**r.config) works from any folder.
+    for name in ("excitation_file", "strain_file"):
+        if isinstance(config.get(name), str):
+            config[name] = _os.path.abspath(config[name])
     requested = raw.pop("requested", None)
     common = dict(
         max_strain_rate=summary.get("max_strain_rate"),
@@ -610,7 +727,7 @@ def _result(raw: Dict[str, Any]) -> Result:
         status=summary["status"],
         solver=summary["solver"],
         summary=summary,
-        metrics=_metrics(summary),
+        metrics=_metrics(summary, onset),
         config=config,
         muscle=_types.SimpleNamespace(**summary["muscle"]),
     )
@@ -637,11 +754,16 @@ class Table:
     ``max_strain_rate_ratio``, ``t_peak`` s, ``length_at_peak`` L/L0, ...),
     ``status``, ``message``. Missing values are NaN."""
 
-    def __init__(self, columns: Mapping[str, Any]):
+    def __init__(self, columns: Mapping[str, Any], attrs: Optional[Mapping[str, Any]] = None):
         self._columns: Dict[str, np.ndarray] = {}
         for key, col in columns.items():
             self._columns[key] = col if isinstance(col, np.ndarray) else np.array(col, dtype=object)
         self._rows = len(next(iter(self._columns.values()))) if self._columns else 0
+        #: Metadata, as pandas' ``DataFrame.attrs``: ``units`` maps every
+        #: column to its SI unit ("1": dimensionless, "": text); a
+        #: force-velocity curve adds its ``fit``.
+        self.attrs: Dict[str, Any] = {"units": {c: _column_unit(c) for c in self._columns}}
+        self.attrs.update(attrs or {})
 
     @property
     def columns(self) -> List[str]:
@@ -657,17 +779,25 @@ class Table:
     def __contains__(self, column: object) -> bool:
         return column in self._columns
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[str]:
         return iter(self._columns)
 
-    def keys(self):
+    def keys(self) -> KeysView[str]:
+        """The column names."""
         return self._columns.keys()
 
-    def values(self):
+    def values(self) -> ValuesView[np.ndarray]:
+        """The columns."""
         return self._columns.values()
 
-    def items(self):
+    def items(self) -> ItemsView[str, np.ndarray]:
+        """``(name, column)`` pairs."""
         return self._columns.items()
+
+    @property
+    def fit(self) -> Optional[Dict[str, Any]]:
+        """The Hill fit of a :func:`force_velocity_curve` (else None)."""
+        return self.attrs.get("fit")
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Table):
@@ -679,45 +809,126 @@ class Table:
     def __repr__(self) -> str:
         return f"Table({self._rows} rows; columns: {', '.join(self._columns)})"
 
-    def to_dataframe(self):  # -> pandas.DataFrame
-        """The table as a pandas DataFrame (needs pandas)."""
+    def _repr_html_(self, max_rows: int = 20) -> str:
+        """An HTML table for notebooks: the first and last rows, units
+        under the names."""
+        import html
+
+        units = self.attrs["units"]
+        head = "".join(
+            f"<th>{html.escape(c)}<br><small>{html.escape(units.get(c) or '')}</small></th>" for c in self._columns)
+        shown = list(range(self._rows))
+        if self._rows > max_rows:
+            shown = shown[: max_rows // 2] + [-1] + shown[-(max_rows // 2):]
+
+        def cell(v: Any) -> str:
+            return html.escape(f"{v:.6g}" if isinstance(v, (float, np.floating)) else str(v))
+
+        rows = []
+        for i in shown:
+            if i < 0:
+                rows.append(f"<tr><td colspan='{len(self._columns)}'>...</td></tr>")
+            else:
+                rows.append("<tr>" + "".join(f"<td>{cell(col[i])}</td>" for col in self._columns.values()) + "</tr>")
+        return (f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+                f"<p>{self._rows} rows &times; {len(self._columns)} columns</p>")
+
+    def to_dataframe(self) -> "pandas.DataFrame":
+        """The table as a pandas DataFrame (needs pandas), with the table's
+        :attr:`attrs` (units; a force-velocity curve's ``fit``) in
+        ``df.attrs``."""
         try:
             import pandas as pd
         except ImportError as e:  # pragma: no cover - depends on the environment
             raise ImportError("Table.to_dataframe() needs pandas: pip install pandas") from e
-        return pd.DataFrame(dict(self._columns))
+        df = pd.DataFrame(dict(self._columns))
+        df.attrs.update(_json.loads(_json.dumps(self.attrs)))
+        return df
 
     to_pandas = to_dataframe
 
 
-def _progress(progress: bool, callback: Optional[Callable[[int, int], object]], what: str):
+#: Units of the columns every table has besides the keys and metrics.
+_TABLE_UNITS = {"mass_kg": "kg", "simulation": "", "status": "", "message": "", "load": "F0",
+                "peak_strain_rate": "1/s", "massless_strain_rate": "1/s", "ratio": "1"}
+
+
+def _column_unit(column: str) -> str:
+    if column in _TABLE_UNITS:
+        return _TABLE_UNITS[column]
+    if column in METRIC_UNITS:
+        return METRIC_UNITS[column]
+    unit = _KEY_UNITS.get(column)
+    return "" if unit in (None, "-") else unit
+
+
+_KEY_UNITS = {k["python_name"]: k["unit"] for k in _core.keys()}
+
+
+class _Progress:
     """The core's callback: the user's, and a bar (tqdm if installed, else
-    a plain line on stderr) with ``progress=True``."""
-    if not progress and callback is None:
+    a plain line on stderr) with ``progress=True``. Used as a context
+    manager: the bar is closed, and the plain line ended, exactly once,
+    however the call ends (Ctrl-C included), so the next bar starts on a
+    line of its own."""
+
+    def __init__(self, progress: bool, callback: Optional[Callable[[int, int], object]], what: str):
+        self.what = what
+        self.callback = callback
+        self.bar: Any = None
+        self.plain = False
+        self.open = False
+        self.shown: Optional[Tuple[int, int]] = None
+        if progress:
+            try:
+                from tqdm.auto import tqdm
+                self.bar = tqdm(desc=what, unit="point")
+            except ImportError:
+                self.plain = True
+        self.open = progress
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.open and (done, total) != self.shown:
+            self.shown = (done, total)
+            if self.bar is not None:
+                self.bar.total = total
+                self.bar.n = done
+                self.bar.refresh()
+            else:
+                print(f"\r{self.what}: {done}/{total} points", end="", file=_sys.stderr, flush=True)
+        if self.callback is not None:
+            self.callback(done, total)
+
+    def close(self) -> None:
+        if not self.open:
+            return
+        self.open = False
+        if self.bar is not None:
+            self.bar.close()
+        elif self.shown is not None:
+            print(file=_sys.stderr, flush=True)
+
+    def __enter__(self) -> Optional["_Progress"]:
+        return self if (self.open or self.callback is not None) else None
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _flag(name: str, value: Any) -> bool:
+    """``value`` of boolean argument ``name``, refused unless a bool."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise TypeError(f"argument '{name}' must be bool (True or False), not {type(value).__name__}")
+
+
+def _jobs(jobs: Any) -> Optional[int]:
+    """``jobs``: None, -1 or an integer >= 1 (the core checks the range)."""
+    if jobs is None:
         return None
-    bar: Any = None
-    plain = False
-    if progress:
-        try:
-            from tqdm.auto import tqdm
-            bar = tqdm(desc=what, unit="point")
-        except ImportError:
-            plain = True
-
-    def report(done: int, total: int) -> None:
-        if bar is not None:
-            bar.total = total
-            bar.n = done
-            bar.refresh()
-            if done == total:
-                bar.close()
-        elif plain:
-            end = "\n" if done == total else ""
-            print(f"\r{what}: {done}/{total} points", end=end, file=_sys.stderr, flush=True)
-        if callback is not None:
-            callback(done, total)
-
-    return report
+    if isinstance(jobs, (bool, np.bool_)) or not isinstance(jobs, (int, np.integer)):
+        raise TypeError(f"argument 'jobs' must be an int (>= 1, or -1 or None for one per core), not {type(jobs).__name__}")
+    return int(jobs)
 
 
 def _folder(out: Union[str, _os.PathLike]) -> str:
@@ -732,10 +943,15 @@ def _folder(out: Union[str, _os.PathLike]) -> str:
 
 
 def _is_path(spec: Any) -> bool:
+    """Whether a sweep's ``spec`` names a file: a path object; a string
+    naming an existing file or ending in ``.toml`` (``q=0.2/spec.toml`` is
+    a path, though it has a "="); a one-line string without "=". Anything
+    else is TOML text."""
     if isinstance(spec, _os.PathLike):
         return True
-    # TOML text has a "=" (or a new line); a bare name is a file.
-    return isinstance(spec, str) and "=" not in spec and "\n" not in spec
+    if not isinstance(spec, str) or "\n" in spec:
+        return False
+    return _os.path.isfile(spec) or spec.strip().endswith(".toml") or "=" not in spec
 
 
 def force_velocity_curve(
@@ -760,14 +976,13 @@ def force_velocity_curve(
         ``massless_strain_rate`` (1/s, negative: shortening), ``ratio``,
         ``status``; and ``table.fit``, a dict with the apparent ``epsdot0``
         (1/s), ``curvature``, ``rms_residual`` (relative to |epsdot0|) and the
-        input fibre's values (None with fewer than 3 ``ok`` points).
+        input fibre's values (None with fewer than 3 ``ok`` points; also in
+        ``table.attrs["fit"]`` and so in ``table.to_dataframe().attrs``).
     """
     given = {k: v for k, v in keys.items() if v is not None}
-    raw = dict(_core.force_velocity_curve(given, None if loads is None else [float(x) for x in loads], jobs))
+    raw = dict(_core.force_velocity_curve(given, None if loads is None else [float(x) for x in loads], _jobs(jobs)))
     fit = _json.loads(raw.pop("fit"))
-    table = Table(raw)
-    table.fit = fit
-    return table
+    return Table(raw, attrs={"fit": fit})
 
 
 def sweep(
@@ -799,7 +1014,10 @@ def sweep(
             exception it raises stops the sweep).
 
     Returns:
-        A :class:`Table` (with ``shard``: that shard's rows only).
+        A :class:`Table` (with ``shard``: that shard's rows only). Its
+        columns use the Python names (``burst_frequency``); the
+        ``sweep.csv`` written into ``out`` keeps the TOML names
+        (``burst-frequency``), as the CLI's.
 
     Raises:
         FileNotFoundError (and other OSError): a spec file or ``out`` that
@@ -808,6 +1026,9 @@ def sweep(
         KeyboardInterrupt: Ctrl-C; the points finished are kept in
             ``out/results.jsonl`` and a rerun resumes.
     """
+    jobs = _jobs(jobs)
+    force = _flag("force", force)
+    progress = _flag("progress", progress)
     if _is_path(spec):
         with open(spec, encoding="utf-8") as f:
             spec = f.read()
@@ -821,11 +1042,11 @@ def sweep(
         except (TypeError, ValueError):
             raise ValueError(f"invalid value for `shard`: {shard!r} (allowed: (i, n) with 0 <= i < n)") from None
         shard = (i, n)
-    report = _progress(progress, callback, "sweep")
-    if out is None:
-        with _tempfile.TemporaryDirectory(prefix="massmuscle-sweep-") as tmp:
-            return Table(_core.sweep(spec, tmp, jobs=jobs, force=force, callback=report))
-    return Table(_core.sweep(spec, _folder(out), jobs=jobs, force=force, shard=shard, callback=report))
+    with _Progress(progress, callback, "sweep") as report:
+        if out is None:
+            with _tempfile.TemporaryDirectory(prefix="massmuscle-sweep-") as tmp:
+                return Table(_core.sweep(spec, tmp, jobs=jobs, force=force, callback=report))
+        return Table(_core.sweep(spec, _folder(out), jobs=jobs, force=force, shard=shard, callback=report))
 
 
 def merge(
@@ -867,5 +1088,43 @@ def study(
     S1, figures and report written to ``out``; returns the table.
     ``jobs``, ``force``, ``progress`` and ``callback`` as in :func:`sweep`;
     Ctrl-C stops it within a solver step and a rerun resumes."""
-    report = _progress(progress, callback, "study")
-    return Table(_core.study(_folder(out), masses=int(masses), jobs=jobs, force=force, callback=report))
+    if isinstance(masses, (bool, np.bool_)) or not isinstance(masses, (int, np.integer)):
+        raise TypeError(f"study() argument 'masses' must be an int (>= 2, the fixed mass counts), not "
+                        f"{type(masses).__name__} ({masses!r})")
+    jobs = _jobs(jobs)
+    force = _flag("force", force)
+    progress = _flag("progress", progress)
+    with _Progress(progress, callback, "study") as report:
+        return Table(_core.study(_folder(out), masses=int(masses), jobs=jobs, force=force, callback=report))
+
+
+def load(run: Union[str, _os.PathLike]) -> Result:
+    """The :class:`Result` of a run folder (written by :meth:`Result.save`
+    or ``massmuscle simulate --out``): the run of its ``config.toml``
+    (paths in it relative to the folder), checked against its
+    ``summary.json``: a folder whose summary this code does not reproduce
+    (another version, an edited file) raises ValueError saying which value
+    differs.
+
+    Raises:
+        FileNotFoundError: no such folder, or no ``config.toml`` in it.
+    """
+    folder = _os.fspath(run)
+    config_path = _os.path.join(folder, "config.toml")
+    if not _os.path.isfile(config_path):
+        import errno
+
+        raise FileNotFoundError(errno.ENOENT, "not a run folder (it has no config.toml)", config_path)
+    result = simulate(config=config_path)
+    summary_path = _os.path.join(folder, "summary.json")
+    if _os.path.isfile(summary_path):
+        with open(summary_path, encoding="utf-8") as f:
+            stored = _json.load(f)
+        for name, value in stored.items():
+            if "wall" in name or name in ("solver", "version"):
+                continue
+            if not _same(_json.loads(_json.dumps(result.summary.get(name))), value):
+                raise ValueError(
+                    f"load({folder!r}): its summary.json says {name} = {value!r}, the run of its "
+                    f"config.toml gives {result.summary.get(name)!r} (written by another version, or edited)")
+    return result

@@ -134,7 +134,31 @@ class SimulationKeys(TypedDict, total=False):
     """Integrate the work of the segments and the load (the summary's energy). Unit: none. Default: true. Allowed: true or false."""
 # </generated>
 
+class MetricInfo(TypedDict):
+    """One metric of a protocol (``Result.metrics``), as the library defines it."""
+
+    name: str
+    unit: str
+    kind: str
+    per_cycle: bool
+
+class SeriesInfo(TypedDict):
+    """One time series of a ``Result``."""
+
+    name: str
+    unit: str
+    dims: List[str]
+    optional: bool
+    csv: str
+
 def keys() -> List[KeyInfo]: ...
+def metrics() -> List[MetricInfo]: ...
+def statuses() -> List[Tuple[str, str]]: ...
+def series() -> List[SeriesInfo]: ...
+def table_columns() -> Dict[str, str]: ...
+def unknown_keyword_message(function: str, name: str) -> str: ...
+def config_file(path: Union[str, os.PathLike[str]]) -> Dict[str, Any]: ...
+def save(config: Mapping[str, Any], out: Union[str, os.PathLike[str]], force: bool = ...) -> None: ...
 def simulate(
     config: Union[SimulationKeys, Mapping[str, Any]],
     record: bool = ...,

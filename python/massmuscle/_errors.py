@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Optional
 
-__all__ = ["SimulationError", "MassmuscleWarning"]
+__all__ = ["SimulationError", "MassmuscleWarning", "UnknownKeyError"]
 
 
 class SimulationError(RuntimeError):
@@ -40,6 +40,14 @@ class SimulationError(RuntimeError):
         return self.message
 
 
+class UnknownKeyError(TypeError, ValueError):
+    """A key that is not a simulation key, in :func:`massmuscle.simulate`'s
+    keywords or in a sweep spec (the message suggests the nearest keys).
+    Both a :class:`TypeError` (as Python raises for an unexpected keyword)
+    and a :class:`ValueError` (as for a bad value in a spec), so the same
+    mistake is caught by the same ``except`` everywhere."""
+
+
 class MassmuscleWarning(UserWarning):
     """A run that finished with a status other than ``"ok"`` (its metrics
     need care: e.g. ``peak_not_interior``); ``strict=True`` raises
@@ -48,3 +56,4 @@ class MassmuscleWarning(UserWarning):
 
 SimulationError.__module__ = "massmuscle"
 MassmuscleWarning.__module__ = "massmuscle"
+UnknownKeyError.__module__ = "massmuscle"

@@ -102,7 +102,6 @@ def test_segment_force_at_rest_is_f0_times_q_fa_fv_plus_fp():
     (dict(activation_weights=[1.0, 0.5]), "activation_weights", "15 values"),
     (dict(mass_profile={"from": 1.0, "to": 0.0}), "mass_profile", "0 (element 16 of 16)"),
     (dict(excitation="bursts"), "burst_frequency", "(missing)"),
-    (dict(excitation="table", excitation_file="/nonexistent/u.csv"), "excitation_file", "readable"),
     (dict(scale=2.0, mass=1.0), "mass", "not both"),
 ])
 def test_a_bad_value_raises_value_error_naming_the_python_argument(kw, arg, fragment):

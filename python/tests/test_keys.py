@@ -20,7 +20,7 @@ SCRIPT = ROOT / "scripts" / "gen-python-keys"
 INSTALLED = pathlib.Path(massmuscle.__file__).resolve().parent
 SOURCE = ROOT / "python" / "massmuscle"
 # Not keys: the other arguments of `simulate`.
-EXTRA = {"record", "t_eval", "strict"}
+EXTRA = {"config", "record", "t_eval", "strict"}
 
 KEYS = _core.keys()
 NAMES = [k["python_name"] for k in KEYS]

@@ -82,7 +82,7 @@ def test_sweep_takes_numpy_ints_keeps_int_columns_and_the_fixed_keys():
     table = massmuscle.sweep({"masses": np.arange(4, 6), "t_end": 0.01, "fibre": "slow"}, jobs=-1)
     assert len(table) == 2
     assert table["masses"].dtype == np.int64 and list(table["masses"]) == [4, 5]
-    assert list(table["t-end"]) == [0.01, 0.01] and table["t-end"].dtype == np.float64
+    assert list(table["t_end"]) == [0.01, 0.01] and table["t_end"].dtype == np.float64
     assert list(table["fibre"]) == ["slow", "slow"]
     r = quiet(masses=5, t_end=0.01, fibre="slow", record=False)
     assert table["max_strain_rate"][1] == r.max_strain_rate
@@ -219,10 +219,11 @@ def test_to_xarray():
 
 # ---- (1) Ctrl-C: a real SIGINT to a child process
 
-def interrupt_child(code, after, tmp_path):
+def interrupt_child(code, after, tmp_path, ready=None):
     """Runs `code` in a fresh Python, sends SIGINT once it printed
-    "started" and `after` s passed; returns (seconds from the signal to the
-    exit, stderr)."""
+    "started", `after` s passed and `ready()` (if given) holds (polled for
+    up to 30 s: a loaded machine is slower); returns (seconds from the
+    signal to the exit, stderr)."""
     script = tmp_path / "child.py"
     # A shell's background job inherits SIGINT ignored, and Python then
     # installs no handler: put Python's own back, as a terminal has it.
@@ -232,6 +233,9 @@ def interrupt_child(code, after, tmp_path):
                              text=True, cwd=tmp_path)
     assert child.stdout.readline().strip() == "started"
     time.sleep(after)
+    deadline = time.monotonic() + 30
+    while ready is not None and not ready() and child.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
     assert child.poll() is None, "finished before the signal: make the work longer"
     sent = time.monotonic()
     child.send_signal(signal.SIGINT)
@@ -277,9 +281,10 @@ def test_ctrl_c_stops_a_sweep_keeps_the_finished_rows_and_a_rerun_resumes(tmp_pa
         print("started", flush=True)
         massmuscle.sweep({spec!r}, out="run", jobs=2)
     """
-    lag, rc, err = interrupt_child(code, 1.0, tmp_path)
+    path = tmp_path / "run" / "results.jsonl"
+    lag, rc, err = interrupt_child(code, 0.5, tmp_path, ready=lambda: path.exists() and len(records(path)) > 0)
     check_interrupted(lag, rc, err)
-    journal = records(tmp_path / "run" / "results.jsonl")
+    journal = records(path)
     assert 0 < len(journal) < 12, len(journal)
     table = massmuscle.sweep(spec, out=tmp_path / "run")
     manifest = json.loads((tmp_path / "run" / "sweep.json").read_text())

@@ -5,6 +5,8 @@
 //! flag and raises `KeyboardInterrupt` at once. A panic is turned into
 //! `SimulationError` here rather than crossing into Python.
 
+mod lists;
+
 use massmuscle::config::keys::unknown_key;
 use massmuscle::config::{key, KeyKind, KeySpec, SimulationConfig, KEYS};
 use massmuscle::model::chain::work;
@@ -75,17 +77,86 @@ fn python_names(text: &str) -> String {
     out
 }
 
-fn config_error(e: &ConfigError, names: Names) -> PyErr {
-    match names {
-        Names::Toml => PyValueError::new_err(e.to_string()),
-        Names::Python => PyValueError::new_err(python_names(&e.to_string())),
+/// `massmuscle.<name>(message)`, an exception class of `massmuscle._errors`.
+fn package_error(py: Python<'_>, name: &str, message: String) -> PyErr {
+    let made = py
+        .import("massmuscle._errors")
+        .and_then(|m| m.getattr(name))
+        .and_then(|cls| cls.call1((message,)));
+    match made {
+        Ok(value) => PyErr::from_value(value),
+        Err(e) => e,
     }
 }
 
-/// The library's messages in Python's words: `force=True` for the CLI's
-/// `--force`.
+/// A library error about key settings, as Python raises it: a missing or
+/// unreadable input file is the `OSError` its errno names
+/// (`FileNotFoundError`, ...) with the path as `filename`; an unknown key
+/// `massmuscle.UnknownKeyError` (a `TypeError` and a `ValueError`, as in
+/// `simulate` and in a sweep spec); anything else a `ValueError`.
+fn config_error(e: &ConfigError, names: Names) -> PyErr {
+    let text = match names {
+        Names::Toml => python_wording(&e.to_string()),
+        Names::Python => python_wording(&python_names(&e.to_string())),
+    };
+    let file_key = e.field == "config"
+        || e.field == "spec"
+        || key(&e.field).is_some_and(|k| matches!(k.kind, KeyKind::Path));
+    if file_key && e.allowed.starts_with("a readable file (") {
+        if let Some(errno) = e
+            .allowed
+            .rsplit_once("(os error ")
+            .and_then(|(_, rest)| rest.split(')').next())
+            .and_then(|n| n.parse::<i32>().ok())
+        {
+            // A sweep point's error names the point after the path.
+            let (path, point) = e
+                .value
+                .rsplit_once(" (at point ")
+                .map_or((e.value.as_str(), String::new()), |(p, rest)| {
+                    (p, format!(" (at point {rest}"))
+                });
+            let why = e
+                .allowed
+                .trim_start_matches("a readable file (")
+                .split(" (os error")
+                .next()
+                .unwrap_or("cannot be read");
+            let field = match names {
+                Names::Python => python_names(&e.field),
+                Names::Toml => e.field.clone(),
+            };
+            // OSError(errno, strerror, filename) picks the subclass itself:
+            // "[Errno 2] strain_file: No such file or directory: 'nope.csv'".
+            let strerror = format!("{field}{point}: {why}");
+            return PyOSError::new_err((errno, strerror, path.to_string()));
+        }
+    }
+    if e.field == "config" && e.value.starts_with("unknown key `") {
+        return Python::attach(|py| package_error(py, "UnknownKeyError", text));
+    }
+    PyValueError::new_err(text)
+}
+
+/// The library's messages in Python's words: the arguments for the CLI's
+/// flags (`force=True` for `--force`, `out` for `--out DIR`), and a folder
+/// lock held by this very process said to be another call of it.
 fn python_wording(text: &str) -> String {
-    text.replace("use --force", "use force=True")
+    let own = format!("massmuscle process {}", std::process::id());
+    text.replace(
+        &own,
+        &format!(
+            "another call in this same Python process (pid {}; another thread)",
+            std::process::id()
+        ),
+    )
+    .replace("use --force", "use force=True")
+    .replace("or --force ", "or force=True ")
+    .replace("--force writes", "force=True writes")
+    .replace("another --out", "another out")
+    .replace("(--out DIR)", "(out=)")
+    .replace("`DIR`", "`dirs`")
+    .replace("listed by `massmuscle keys`", "listed by massmuscle.keys()")
 }
 
 /// `massmuscle.SimulationError(message, t, segment)` (defined in Python so
@@ -130,28 +201,34 @@ fn os_error(path: &str, source: &std::io::Error) -> PyErr {
 
 fn to_py_err(py: Python<'_>, e: Error, names: Names) -> PyErr {
     match e {
-        Error::Config(c) => match config_error(&c, names) {
-            e if c.allowed.contains("--force") => {
-                PyValueError::new_err(python_wording(&e.value(py).to_string()))
-            }
-            e => e,
-        },
-        Error::Merge(m) => PyValueError::new_err(m.to_string()),
-        // The message says the time once, the segment as the user counts
+        Error::Config(c) => config_error(&c, names),
+        Error::Merge(m) => PyValueError::new_err(python_wording(&m.to_string())),
+        // The message says the time once (the solver's text repeats it in
+        // parentheses), in Python's words; the segment as the user counts
         // them in the arrays.
         Error::Simulation(s) => {
             let at = format!(" at t = {:.9e} s", s.t);
-            let message = format!("simulation failed{at}: {}", s.message.replace(&at, ""));
-            simulation_error(
-                py,
-                &message,
-                Some(s.t),
-                s.segment.map(|n| n.saturating_sub(1)),
-            )
+            let text = s
+                .message
+                .replace(&format!(" (stopped{at})"), "")
+                .replace(&at, "");
+            let text = python_wording(&python_names(&text));
+            let message = format!("simulation failed{at}: {text}");
+            simulation_error(py, &message, Some(s.t), failed_segment(&s))
         }
         Error::Io { path, source } => os_error(&path, &source),
         other => PyRuntimeError::new_err(python_wording(&other.to_string())),
     }
+}
+
+/// The 0-based segment a failure is about, or None when it is not a
+/// segment's: the library names the most compressed segment of any failed
+/// state, but only a step size that collapses after the start (a segment
+/// folding up) is that segment's doing; a step limit, a cancelled run or a
+/// failure at t = 0 is not.
+fn failed_segment(s: &massmuscle::SimulationError) -> Option<usize> {
+    let collapse = s.message.starts_with("step size") && s.t > 0.0;
+    s.segment.filter(|_| collapse).map(|n| n.saturating_sub(1))
 }
 
 /// Points done and in all, as the runner reports them (for `callback`).
@@ -260,15 +337,8 @@ fn jobs_arg(jobs: Option<i64>) -> PyResult<Option<usize>> {
 /// The `TypeError` for a keyword that is not a key, with the library's
 /// suggestions (as Python arguments).
 fn unexpected_keyword(name: &str) -> PyErr {
-    let hint = unknown_key(&name.replace('_', "-")).allowed;
-    let near = hint
-        .split_once("(did you mean ")
-        .and_then(|(_, rest)| rest.strip_suffix("?)"))
-        .map(|names| format!(" (did you mean {}?)", python_names(names)))
-        .unwrap_or_default();
-    PyTypeError::new_err(format!(
-        "simulate() got an unexpected keyword argument '{name}'{near}"
-    ))
+    let message = unknown_keyword_message("simulate", name);
+    Python::attach(|py| package_error(py, "UnknownKeyError", message))
 }
 
 /// Whether a TOML value has the type of key `spec` (the range is the
@@ -339,6 +409,129 @@ fn keys(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
         list.append(d)?;
     }
     Ok(list)
+}
+
+/// Every metric of every protocol (`Result.metrics`, the summary): a list
+/// of dicts with `name`, `unit`, `kind` ("shortening", "work_loop",
+/// "isometric", "length_control" or "energetics") and `per_cycle`.
+#[pyfunction]
+fn metrics(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
+    let list = PyList::empty(py);
+    for m in lists::metrics() {
+        let d = PyDict::new(py);
+        d.set_item("name", &m.name)?;
+        d.set_item("unit", &m.unit)?;
+        d.set_item("kind", m.kind)?;
+        d.set_item("per_cycle", m.per_cycle)?;
+        list.append(d)?;
+    }
+    Ok(list)
+}
+
+/// Every status: a list of `(name, meaning)`.
+#[pyfunction]
+fn statuses(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
+    PyList::new(py, lists::statuses())
+}
+
+/// The time series of a result: a list of dicts with `name`, `unit`,
+/// `dims` (after `time`), `optional` and `csv` (the CLI's column).
+#[pyfunction]
+fn series(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
+    let list = PyList::empty(py);
+    for s in lists::SERIES {
+        let d = PyDict::new(py);
+        d.set_item("name", s.name)?;
+        d.set_item("unit", s.unit)?;
+        d.set_item("dims", PyList::new(py, s.dims)?)?;
+        d.set_item("optional", s.optional)?;
+        d.set_item("csv", s.csv)?;
+        list.append(d)?;
+    }
+    Ok(list)
+}
+
+/// The metric columns of sweep tables: a dict of name to unit (every
+/// protocol's).
+#[pyfunction]
+fn table_columns(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let d = PyDict::new(py);
+    for kind in [
+        MetricKind::Shortening,
+        MetricKind::WorkLoop,
+        MetricKind::Isometric,
+        MetricKind::LengthControl,
+    ] {
+        for c in kind.columns() {
+            d.set_item(c.name, c.unit)?;
+        }
+    }
+    Ok(d)
+}
+
+/// The `TypeError` message for keyword `name` of `function` that is not a
+/// key, with the library's suggestions (for `massmuscle.simulate`).
+#[pyfunction]
+fn unknown_keyword_message(function: &str, name: &str) -> String {
+    let hint = unknown_key(&name.replace('_', "-")).allowed;
+    let near = hint
+        .split_once("(did you mean ")
+        .and_then(|(_, rest)| rest.strip_suffix("?)"))
+        .map(|names| format!(" (did you mean {}?)", python_names(names)))
+        .unwrap_or_default();
+    format!("{function}() got an unexpected keyword argument '{name}'{near}")
+}
+
+/// The keys of TOML file `path` as `simulate` arguments (Python names),
+/// relative input files taken from the file's folder (as the CLI's
+/// `--config`).
+#[pyfunction]
+fn config_file<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+    let config =
+        SimulationConfig::from_toml_file(&path).map_err(|e| to_py_err(py, e, Names::Python))?;
+    let table =
+        toml::Value::try_from(config).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let out = PyDict::new(py);
+    if let toml::Value::Table(t) = table {
+        for (k, v) in t {
+            out.set_item(k.replace('-', "_"), toml_to_py(py, &v)?)?;
+        }
+    }
+    Ok(out)
+}
+
+/// Runs the simulation of the keys in `config` (as `simulate`) with its
+/// time series and writes its run folder into `out` with the library's
+/// writer: the folder `massmuscle simulate --out` writes, refused the same
+/// way (a folder of other files needs `force`).
+#[pyfunction]
+#[pyo3(signature = (config, out, force=false))]
+fn save(py: Python<'_>, config: &Bound<'_, PyDict>, out: PathBuf, force: bool) -> PyResult<()> {
+    let table = config_table(config)?;
+    let plan = SimulationConfig::from_table(table)
+        .and_then(|c| c.resolve())
+        .map_err(|e| config_error(&e, Names::Python))?;
+    interruptible(py, Names::Python, None, None, |_| {
+        let target = massmuscle::output::atomic::check_target(&out, force)?;
+        let start = Instant::now();
+        let outcome = massmuscle::simulate(&plan, true)?;
+        let wall = start.elapsed().as_secs_f64();
+        massmuscle::output::atomic::write_run_folder_atomic(&out, target, &outcome, wall)
+    })
+}
+
+/// When the excitation first rises, s: the onset of a step or of the
+/// first burst, the start of a table's first rising piece, 0 for a
+/// constant excitation; None when it never rises.
+fn excitation_onset(plan: &massmuscle::config::SimulationPlan) -> Option<f64> {
+    use massmuscle::model::Excitation as X;
+    let Some(drive) = &plan.muscle.drive else {
+        return Some(0.0);
+    };
+    match &drive.excitation {
+        X::Step { max, on, .. } | X::Bursts { max, on, .. } => (*max > 0.0).then_some(*on),
+        X::Table { t, u } => (1..u.len()).find(|&i| u[i] > u[i - 1]).map(|i| t[i - 1]),
+    }
 }
 
 /// The whole muscle's apparent force-velocity curve of the muscle in
@@ -443,6 +636,7 @@ fn simulate<'py>(
         }
     }
     out.set_item("config", config)?;
+    out.set_item("excitation_onset", excitation_onset(&plan))?;
     if let Some(traj) = &outcome.trajectory {
         let chain = massmuscle::protocol::length::chain_of(&plan);
         if let Some(req) = &traj.requested {
@@ -465,6 +659,11 @@ fn series_dict<'py>(
     optimal_length: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let out = PyDict::new(py);
+    // Every name is one of lists::SERIES (the list Python reads).
+    let set = |name: &str, value: Bound<'py, PyAny>| {
+        lists::series_info(name);
+        out.set_item(name, value)
+    };
     let s = timeseries::series(chain, traj, optimal_length);
     let rows = s.len();
     let grid = |data: Vec<f64>, cols: usize| {
@@ -475,33 +674,42 @@ fn series_dict<'py>(
     let line = |data: Vec<f64>| PyArray1::from_vec(py, data);
     // Python's `work` columns: active, passive, load, damping (NaN when
     // the energy terms were not integrated).
-    out.set_item("t", line(s.t))?;
-    out.set_item("x", grid(s.x, s.masses))?;
-    out.set_item("v", grid(s.v, s.masses))?;
-    out.set_item("a", grid(s.a, s.masses))?;
-    out.set_item("segment_strain", grid(s.segment_strain, s.segments))?;
-    out.set_item("segment_force", grid(s.segment_force, s.segments))?;
-    out.set_item("work", grid(s.work, work::COUNT))?;
-    out.set_item("length", line(s.length))?;
-    out.set_item("strain_rate", line(s.strain_rate))?;
-    out.set_item("kinetic_energy", line(s.kinetic_energy))?;
-    out.set_item("end_force", line(s.end_force))?;
-    out.set_item("fixed_end_force", line(s.fixed_end_force))?;
-    out.set_item("work_on_driven_point", line(s.work_on_driven_point))?;
-    out.set_item("metabolic_energy", line(s.metabolic_energy))?;
+    set("t", line(s.t).into_any())?;
+    set("x", grid(s.x, s.masses).into_any())?;
+    set("v", grid(s.v, s.masses).into_any())?;
+    set("a", grid(s.a, s.masses).into_any())?;
+    set(
+        "segment_strain",
+        grid(s.segment_strain, s.segments).into_any(),
+    )?;
+    set(
+        "segment_force",
+        grid(s.segment_force, s.segments).into_any(),
+    )?;
+    set("work", grid(s.work, work::COUNT).into_any())?;
+    set("length", line(s.length).into_any())?;
+    set("strain_rate", line(s.strain_rate).into_any())?;
+    set("kinetic_energy", line(s.kinetic_energy).into_any())?;
+    set("end_force", line(s.end_force).into_any())?;
+    set("fixed_end_force", line(s.fixed_end_force).into_any())?;
+    set(
+        "work_on_driven_point",
+        line(s.work_on_driven_point).into_any(),
+    )?;
+    set("metabolic_energy", line(s.metabolic_energy).into_any())?;
     match s.excitation {
         Some((u, a)) => {
-            out.set_item("excitation", line(u))?;
-            out.set_item("activation", line(a))?;
+            set("excitation", line(u).into_any())?;
+            set("activation", line(a).into_any())?;
         }
         None => {
-            out.set_item("excitation", py.None())?;
-            out.set_item("activation", py.None())?;
+            set("excitation", py.None().into_bound(py))?;
+            set("activation", py.None().into_bound(py))?;
         }
     }
     match s.tendon_strain {
-        Some(e) => out.set_item("tendon_strain", line(e))?,
-        None => out.set_item("tendon_strain", py.None())?,
+        Some(e) => set("tendon_strain", line(e).into_any())?,
+        None => set("tendon_strain", py.None().into_bound(py))?,
     }
     Ok(out)
 }
@@ -515,7 +723,14 @@ fn to_toml(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
         return Ok(toml::Value::Boolean(v.extract()?));
     }
     if v.is_instance_of::<PyInt>() {
-        return Ok(toml::Value::Integer(v.extract()?));
+        return match v.extract::<i64>() {
+            Ok(i) => Ok(toml::Value::Integer(i)),
+            Err(_) => Err(PyValueError::new_err(format!(
+                "invalid value for `{}`: {} (allowed: an integer of at most 64 bits; see massmuscle.keys() for the key's range)",
+                python_names(key),
+                v.str()?
+            ))),
+        };
     }
     if v.is_instance_of::<PyFloat>() {
         return Ok(toml::Value::Float(v.extract()?));
@@ -612,6 +827,12 @@ fn typed_column<'py>(py: Python<'py>, name: &str, texts: &[String]) -> PyResult<
     })
 }
 
+/// The column of key `name` in a Python table: its Python name
+/// (`burst_frequency`; the CSV keeps the TOML name `burst-frequency`).
+fn column_name(name: &str) -> String {
+    key(name).map_or_else(|| name.to_string(), |k| k.python_name())
+}
+
 /// The table of `results` as a dict of columns: the swept keys (in their
 /// types), then the keys `spec` holds fixed (constant columns), the mass,
 /// the simulation, the metric columns, status and message.
@@ -624,16 +845,19 @@ fn results_to_py<'py>(
     if let Some(first) = results.first() {
         for (k, (key, _)) in first.coordinates.iter().enumerate() {
             let col: Vec<String> = results.iter().map(|r| r.coordinates[k].1.clone()).collect();
-            out.set_item(key, typed_column(py, key, &col)?)?;
+            out.set_item(column_name(key), typed_column(py, key, &col)?)?;
         }
     }
     if let Some(spec) = spec {
         for (k, v) in &spec.fixed {
-            if out.contains(k)? {
+            if out.contains(column_name(k))? {
                 continue;
             }
             let text = massmuscle::study::spec::value_text(v);
-            out.set_item(k, typed_column(py, k, &vec![text; results.len()])?)?;
+            out.set_item(
+                column_name(k),
+                typed_column(py, k, &vec![text; results.len()])?,
+            )?;
         }
     }
     let num = |f: &dyn Fn(&PointResult) -> Option<f64>| -> Vec<f64> {
@@ -680,6 +904,13 @@ fn sweep<'py>(
     callback: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let jobs = jobs_arg(jobs)?;
+    // A dict's keys are Python arguments, so its errors say them so; TOML
+    // text keeps its own spelling.
+    let names = if spec.is_instance_of::<PyString>() {
+        Names::Toml
+    } else {
+        Names::Python
+    };
     let table = if let Ok(text) = spec.extract::<String>() {
         text.parse::<toml::Table>().map_err(|e| {
             PyValueError::new_err(format!(
@@ -696,7 +927,7 @@ fn sweep<'py>(
         return Err(PyTypeError::new_err("spec must be TOML text or a dict"));
     };
     let text = toml::to_string(&table).map_err(|e| PyValueError::new_err(e.to_string()))?;
-    let parsed = SweepSpec::from_table(table).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let parsed = SweepSpec::from_table(table).map_err(|e| config_error(&e, names))?;
     let opts = SweepOptions {
         jobs,
         force,
@@ -714,14 +945,14 @@ fn sweep<'py>(
         );
         let shard = Shard::new(i, n).map_err(|_| bad())?;
         let work = ShardWork::Sweep { spec_path: None };
-        let report = interruptible(py, Names::Toml, None, callback, |p| {
+        let report = interruptible(py, names, None, callback, |p| {
             run_shard(&parsed, &text, &out, shard, &work, &opts, &|d, t| {
                 p.set(d, t)
             })
         })?;
         return results_to_py(py, &report.results, Some(&parsed));
     }
-    let report = interruptible(py, Names::Toml, None, callback, |p| {
+    let report = interruptible(py, names, None, callback, |p| {
         run_sweep(&parsed, &text, &out, &opts, &|d, t| p.set(d, t))
     })?;
     results_to_py(py, &report.results, Some(&parsed))
@@ -767,7 +998,7 @@ fn study<'py>(
         force,
         table_name: String::new(),
     };
-    let report = interruptible(py, Names::Toml, None, callback, |p| {
+    let report = interruptible(py, Names::Python, None, callback, |p| {
         run_study(&out, masses as usize, &opts, &|d, t| p.set(d, t))
     })?;
     let spec = SweepSpec::parse(&massmuscle::study::study_spec(masses as usize)).ok();
@@ -830,6 +1061,13 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // array would make the loading fail inside a call (a panic).
     let _ = PyArray1::<f64>::zeros(m.py(), 0, false);
     m.add_function(wrap_pyfunction!(keys, m)?)?;
+    m.add_function(wrap_pyfunction!(metrics, m)?)?;
+    m.add_function(wrap_pyfunction!(statuses, m)?)?;
+    m.add_function(wrap_pyfunction!(series, m)?)?;
+    m.add_function(wrap_pyfunction!(table_columns, m)?)?;
+    m.add_function(wrap_pyfunction!(unknown_keyword_message, m)?)?;
+    m.add_function(wrap_pyfunction!(config_file, m)?)?;
+    m.add_function(wrap_pyfunction!(save, m)?)?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(force_velocity_curve, m)?)?;
     m.add_function(wrap_pyfunction!(sweep, m)?)?;
