@@ -41,7 +41,7 @@ from . import curves
 from ._errors import MassmuscleWarning, SimulationError, UnknownKeyError
 
 if TYPE_CHECKING:  # only for the annotations: pandas and xarray stay optional
-    import pandas
+    import pandas  # type: ignore[import-untyped, unused-ignore]
     import xarray
 
 __version__: str = _core.__version__
@@ -232,7 +232,7 @@ class Result:
                 return False
         return True
 
-    __hash__ = None  # mutable, with arrays
+    __hash__ = None  # type: ignore[assignment]  # mutable, with arrays
 
     def _series(self) -> Dict[str, np.ndarray]:
         return {k: getattr(self, k) for k in _SERIES if getattr(self, k) is not None}
@@ -313,7 +313,7 @@ class Result:
         attrs["units"] = {k: _UNIT_OF_RESULT.get(k, METRIC_UNITS.get(k, "")) for k in values}
         return xr.Dataset(data, coords=coords, attrs=attrs)
 
-    def save(self, out: Union[str, _os.PathLike], force: bool = False) -> str:
+    def save(self, out: Union[str, _os.PathLike[str]], force: bool = False) -> str:
         """Write the run folder ``massmuscle simulate --out`` writes
         (``summary.json``, ``config.toml``, ``timeseries.csv``, ...) into
         ``out``; :func:`load` reads it back. The folder is written by the
@@ -382,7 +382,7 @@ def _keywords_checked(function: _F) -> _F:
 @_keywords_checked
 def simulate(
     *,
-    config: Union[str, os.PathLike, None] = None,
+    config: Union[str, os.PathLike[str], None] = None,
     fibre: Optional[Literal["slow", "fast"]] = None,
     epsdot0: Optional[float] = None,
     curvature: Optional[float] = None,
@@ -410,7 +410,7 @@ def simulate(
     excitation_off: Optional[float] = None,
     burst_frequency: Optional[float] = None,
     duty: Optional[float] = None,
-    excitation_file: Optional[Union[str, os.PathLike]] = None,
+    excitation_file: Optional[Union[str, os.PathLike[str]]] = None,
     activation_time: Optional[float] = None,
     activation_beta: Optional[float] = None,
     initial_activation: Optional[float] = None,
@@ -428,7 +428,7 @@ def simulate(
     cycles: Optional[int] = None,
     ramp_rate: Optional[float] = None,
     ramp_start: Optional[float] = None,
-    strain_file: Optional[Union[str, os.PathLike]] = None,
+    strain_file: Optional[Union[str, os.PathLike[str]]] = None,
     tendon_slack: Optional[float] = None,
     tendon_strain_at_f0: Optional[float] = None,
     t_end: Optional[float] = None,
@@ -735,12 +735,12 @@ def _result(raw: Dict[str, Any]) -> Result:
     return Result(**common, dense=dense, **raw)
 
 
-def keys() -> List[Dict[str, str]]:
+def keys() -> List[Dict[str, str]]:  # the dicts of _core.KeyInfo
     """Every simulation key (the arguments of :func:`simulate`), as the
     library defines it: a list of dicts with ``name`` (TOML and CLI),
     ``python_name``, ``python_type``, ``unit``, ``default``, ``range``,
     ``group`` and ``doc``."""
-    return list(_core.keys())
+    return [{name: str(value) for name, value in k.items()} for k in _core.keys()]
 
 
 class Table:
@@ -804,7 +804,7 @@ class Table:
             return NotImplemented
         return _same(self._columns, other._columns)
 
-    __hash__ = None
+    __hash__ = None  # type: ignore[assignment]
 
     def __repr__(self) -> str:
         return f"Table({self._rows} rows; columns: {', '.join(self._columns)})"
@@ -881,7 +881,7 @@ class _Progress:
         self.shown: Optional[Tuple[int, int]] = None
         if progress:
             try:
-                from tqdm.auto import tqdm
+                from tqdm.auto import tqdm  # type: ignore[import-untyped, unused-ignore]
                 self.bar = tqdm(desc=what, unit="point")
             except ImportError:
                 self.plain = True
@@ -931,7 +931,7 @@ def _jobs(jobs: Any) -> Optional[int]:
     return int(jobs)
 
 
-def _folder(out: Union[str, _os.PathLike]) -> str:
+def _folder(out: Union[str, _os.PathLike[str]]) -> str:
     """``out`` as a path, refused with NotADirectoryError (an OSError, as
     Python's own file functions raise) when it names a file."""
     path = _os.fspath(out)
@@ -986,8 +986,8 @@ def force_velocity_curve(
 
 
 def sweep(
-    spec: Union[str, _os.PathLike, Mapping[str, Any]],
-    out: Union[str, _os.PathLike, None] = None,
+    spec: Union[str, _os.PathLike[str], Mapping[str, Any]],
+    out: Union[str, _os.PathLike[str], None] = None,
     jobs: Optional[int] = None,
     force: bool = False,
     shard: Optional[Tuple[int, int]] = None,
@@ -1029,11 +1029,16 @@ def sweep(
     jobs = _jobs(jobs)
     force = _flag("force", force)
     progress = _flag("progress", progress)
-    if _is_path(spec):
-        with open(spec, encoding="utf-8") as f:
-            spec = f.read()
+    given: Union[str, Dict[str, Any]]
     if isinstance(spec, Mapping):
-        spec = {k.replace("_", "-"): v for k, v in spec.items()}
+        given = {k.replace("_", "-"): v for k, v in spec.items()}
+    elif _is_path(spec):
+        with open(spec, encoding="utf-8") as f:
+            given = f.read()
+    elif isinstance(spec, str):
+        given = spec
+    else:
+        raise TypeError(f"sweep() argument 'spec' must be a dict, TOML text or a path, not {type(spec).__name__}")
     if shard is not None:
         if out is None:
             raise ValueError("invalid value for `out`: None (allowed: a folder: a shard's results must outlive the call to be merged)")
@@ -1045,13 +1050,13 @@ def sweep(
     with _Progress(progress, callback, "sweep") as report:
         if out is None:
             with _tempfile.TemporaryDirectory(prefix="massmuscle-sweep-") as tmp:
-                return Table(_core.sweep(spec, tmp, jobs=jobs, force=force, callback=report))
-        return Table(_core.sweep(spec, _folder(out), jobs=jobs, force=force, shard=shard, callback=report))
+                return Table(_core.sweep(given, tmp, jobs=jobs, force=force, callback=report))
+        return Table(_core.sweep(given, _folder(out), jobs=jobs, force=force, shard=shard, callback=report))
 
 
 def merge(
-    dirs: Union[str, _os.PathLike, Sequence[Union[str, _os.PathLike]]],
-    out: Union[str, _os.PathLike, None] = None,
+    dirs: Union[str, _os.PathLike[str], Sequence[Union[str, _os.PathLike[str]]]],
+    out: Union[str, _os.PathLike[str], None] = None,
 ) -> Table:
     """Merge the shards of a sweep (or of the study), as ``massmuscle merge``.
 
@@ -1077,7 +1082,7 @@ def merge(
 
 
 def study(
-    out: Union[str, _os.PathLike] = "massmuscle-study",
+    out: Union[str, _os.PathLike[str]] = "massmuscle-study",
     masses: int = 16,
     jobs: Optional[int] = None,
     force: bool = False,
@@ -1098,7 +1103,7 @@ def study(
         return Table(_core.study(_folder(out), masses=int(masses), jobs=jobs, force=force, callback=report))
 
 
-def load(run: Union[str, _os.PathLike]) -> Result:
+def load(run: Union[str, _os.PathLike[str]]) -> Result:
     """The :class:`Result` of a run folder (written by :meth:`Result.save`
     or ``massmuscle simulate --out``): the run of its ``config.toml``
     (paths in it relative to the folder), checked against its

@@ -4,7 +4,7 @@ processes of a pool)."""
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Optional, Tuple, Type
 
 __all__ = ["SimulationError", "MassmuscleWarning", "UnknownKeyError"]
 
@@ -33,7 +33,7 @@ class SimulationError(RuntimeError):
         self.segment = segment
         self.partial = None
 
-    def __reduce__(self):
+    def __reduce__(self) -> Tuple[Type["SimulationError"], Tuple[str, Optional[float], Optional[int]]]:
         return (type(self), (self.message, self.t, self.segment))
 
     def __str__(self) -> str:

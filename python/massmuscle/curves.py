@@ -17,7 +17,7 @@ __all__ = ["Fa", "Fv", "Fp", "FIBRES"]
 FIBRES = {"slow": (-5.0, 0.18), "fast": (-10.0, 0.29)}
 
 
-def _flat(x: ArrayLike, name: str):
+def _flat(x: ArrayLike, name: str) -> "tuple[np.ndarray, np.ndarray]":
     a = np.asarray(x)
     if a.dtype.kind not in "biuf":
         raise TypeError(f"argument '{name}' must be a number or an array of numbers, not {type(x).__name__}")

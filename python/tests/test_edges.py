@@ -334,12 +334,16 @@ def test_tables_have_units_an_html_repr_and_keep_the_fit():
 
 # ---- item 12: the stubs catch typos
 
-def run_mypy(tmp_path, code):
+def run_mypy(tmp_path, code=None, package=False):
     pytest.importorskip("mypy", reason="mypy is in python/requirements-test.txt")
-    path = tmp_path / "snippet.py"
-    path.write_text(textwrap.dedent(code))
+    if package:
+        target = ["-p", "massmuscle"]
+    else:
+        path = tmp_path / "snippet.py"
+        path.write_text(textwrap.dedent(code))
+        target = [str(path)]
     env = dict(os.environ, MYPY_CACHE_DIR=str(tmp_path / ".mypy_cache"))
-    return subprocess.run([sys.executable, "-m", "mypy", "--strict", "--no-error-summary", str(path)],
+    return subprocess.run([sys.executable, "-m", "mypy", "--strict", "--no-error-summary", *target],
                           cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600)
 
 
@@ -350,17 +354,23 @@ def test_mypy_strict_refuses_a_misspelt_key_and_accepts_correct_use(tmp_path):
     """)
     assert bad.returncode == 1 and "activaton" in bad.stdout, bad.stdout + bad.stderr
     good = run_mypy(tmp_path, """
+        from typing import Dict, Optional
         import massmuscle
         r = massmuscle.simulate(activation=0.2, masses=4, t_end=0.01)
         df = r.to_dataframe()
         ds = r.to_xarray()
         t = massmuscle.sweep({"activation": [0.2, 0.3]}, jobs=1)
         frame = t.to_dataframe()
-        units: dict[str, str] = t.attrs["units"]
-        rate: float | None = r.max_strain_rate
+        units: Dict[str, str] = t.attrs["units"]
+        rate: Optional[float] = r.max_strain_rate
         again: massmuscle.Result = massmuscle.load("run")
     """)
     assert good.returncode == 0, good.stdout + good.stderr
+
+
+def test_the_package_itself_passes_mypy_strict(tmp_path):
+    checked = run_mypy(tmp_path, package=True)
+    assert checked.returncode == 0, checked.stdout + checked.stderr
 
 
 def public_callables():

@@ -117,7 +117,7 @@ def test_simulate_signature_has_exactly_the_keys():
     for k in KEYS:
         p = params[k["python_name"]]
         assert p.kind is inspect.Parameter.KEYWORD_ONLY and p.default is None
-        expected = ast.parse(f"Optional[{k['python_type']}]", mode="eval").body
+        expected = ast.parse(gen().annotation(k), mode="eval").body
         assert ast.dump(ast.parse(p.annotation, mode="eval").body) == ast.dump(expected), k["python_name"]
         assert hints[k["python_name"]] is not None
     assert params["record"].default is True
@@ -140,7 +140,7 @@ def test_stub_lists_exactly_the_keys_with_their_types(folder):
     found = stub_keys(text)
     assert drift(found) == ([], []), "missing, surplus in _core.pyi; run scripts/gen-python-keys"
     for k in KEYS:
-        expected = ast.parse(f"Optional[{k['python_type']}]", mode="eval").body
+        expected = ast.parse(gen().annotation(k), mode="eval").body
         assert ast.dump(found[k["python_name"]]) == ast.dump(expected), k["python_name"]
     sim = stub_function(text, "simulate")
     assert [a.arg for a in sim.args.args] == ["config", "record", "t_eval"]
