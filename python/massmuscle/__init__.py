@@ -1078,7 +1078,27 @@ def merge(
     if isinstance(dirs, (str, _os.PathLike)):
         dirs = [dirs]
     paths = [_os.fspath(d) for d in dirs]
-    return Table(_core.merge(paths, None if out is None else _os.fspath(out)))
+    try:
+        return Table(_core.merge(paths, None if out is None else _os.fspath(out)))
+    except ValueError as e:
+        raise ValueError(_python_rerun(str(e))) from None
+
+
+def _python_rerun(message: str) -> str:
+    """``message`` with the library's commands that rerun a sweep shard
+    (``massmuscle sweep SPEC --shard I/N --out DIR``) as the Python call
+    that does the same (the study's and Slurm's stay commands: Python's
+    ``study`` has no shards)."""
+    import re
+    import shlex
+
+    word = r"('[^']*'|\S+)"
+
+    def call(m: "re.Match[str]") -> str:
+        spec, out = shlex.split(m.group(1))[0], shlex.split(m.group(4))[0]
+        return f"massmuscle.sweep({spec!r}, out={out!r}, shard=({m.group(2)}, {m.group(3)}))"
+
+    return re.sub(rf"massmuscle sweep {word} --shard (\d+)/(\d+) --out {word}", call, message)
 
 
 def study(

@@ -57,7 +57,7 @@ def test_bad_shards_and_incomplete_merges_are_value_errors(tmp_path):
     massmuscle.sweep(SPEC, out=out, shard=(2, 3))
     with pytest.raises(ValueError, match=r"shard 1/3: no folder .*: all its 4 points are missing: 1, 3, 8, 10") as e:
         massmuscle.merge(out)
-    assert "--shard 1/3" in str(e.value)
+    assert "shard=(1, 3))" in str(e.value) and "--shard" not in str(e.value), str(e.value)
     assert not (out / "sweep.csv").exists(), "nothing is written for an incomplete merge"
     # Another spec's shard folder is refused.
     other = tmp_path / "other"
