@@ -1071,13 +1071,19 @@ def merge(
         The whole :class:`Table`, equal to a local sweep's.
 
     Raises:
+        FileNotFoundError: a folder of ``dirs`` that does not exist.
         ValueError: shards of different specs or splits, missing or
             duplicated points (the message names them, by index, and the
-            commands that run what is missing).
+            calls that run what is missing).
     """
     if isinstance(dirs, (str, _os.PathLike)):
         dirs = [dirs]
     paths = [_os.fspath(d) for d in dirs]
+    for path in paths:
+        if not _os.path.exists(path):
+            import errno
+
+            raise FileNotFoundError(errno.ENOENT, "dirs: no such folder", path)
     try:
         return Table(_core.merge(paths, None if out is None else _os.fspath(out)))
     except ValueError as e:
@@ -1146,9 +1152,12 @@ def load(run: Union[str, _os.PathLike[str]]) -> Result:
         with open(summary_path, encoding="utf-8") as f:
             stored = _json.load(f)
         for name, value in stored.items():
-            if "wall" in name or name in ("solver", "version"):
+            if "wall" in name or name == "version":
                 continue
-            if not _same(_json.loads(_json.dumps(result.summary.get(name))), value):
+            ours = _json.loads(_json.dumps(result.summary.get(name)))
+            if name == "solver" and isinstance(value, Mapping):
+                ours, value = _without_wall_time(ours), _without_wall_time(value)
+            if not _same(ours, value):
                 raise ValueError(
                     f"load({folder!r}): its summary.json says {name} = {value!r}, the run of its "
                     f"config.toml gives {result.summary.get(name)!r} (written by another version, or edited)")

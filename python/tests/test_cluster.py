@@ -64,8 +64,11 @@ def test_bad_shards_and_incomplete_merges_are_value_errors(tmp_path):
     massmuscle.sweep({"activation": [0.3, 0.4, 0.5]}, out=other, shard=(1, 3))
     with pytest.raises(ValueError, match="the shards differ: spec"):
         massmuscle.merge([out, other / "shards" / "1-of-3"], out=tmp_path / "m")
-    with pytest.raises(ValueError, match="`dirs`"):
+    with pytest.raises(FileNotFoundError, match="dirs"):
         massmuscle.merge(tmp_path / "nowhere")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="`dirs`"):
+        massmuscle.merge(tmp_path / "empty")
     # Completing it makes the merge work.
     massmuscle.sweep(SPEC, out=out, shard=(1, 3))
     assert len(massmuscle.merge(os.fspath(out))["mass_kg"]) == 12

@@ -67,10 +67,19 @@ def missing_file_calls(tmp_path):
         ("excitation_file", nope, lambda: massmuscle.force_velocity_curve(
             loads=[0.2, 0.4], excitation="table", excitation_file=nope, masses=4)),
         ("spec", str(tmp_path / "nope.toml"), lambda: massmuscle.sweep(str(tmp_path / "nope.toml"))),
+        ("dirs", nope, lambda: massmuscle.merge(nope)),
     ]
 
 
-@pytest.mark.parametrize("case", range(6))
+def test_a_folder_given_for_a_file_is_is_a_directory_error(tmp_path):
+    with pytest.raises(IsADirectoryError) as e:
+        massmuscle.simulate(protocol="strain-table", strain_file=str(tmp_path), masses=4)
+    assert e.value.filename == str(tmp_path) and "strain_file" in str(e.value), e.value
+    with pytest.raises(IsADirectoryError):
+        massmuscle.simulate(config=tmp_path)
+
+
+@pytest.mark.parametrize("case", range(7))
 def test_a_missing_file_is_file_not_found_everywhere(tmp_path, case):
     name, path, call = missing_file_calls(tmp_path)[case]
     with pytest.raises(FileNotFoundError) as e:
@@ -87,7 +96,10 @@ def test_an_unknown_key_is_the_same_class_in_simulate_and_in_a_sweep(tmp_path):
         massmuscle.sweep({"activaton": [0.2, 0.3]})
     with pytest.raises(massmuscle.UnknownKeyError):
         massmuscle.sweep("activaton = [0.2, 0.3]\n")
-    for e in (a.value, b.value):
+    with pytest.raises(massmuscle.UnknownKeyError) as c:
+        massmuscle.force_velocity_curve(loads=[0.2, 0.4], activaton=0.2)
+    assert str(c.value).startswith("force_velocity_curve() got an unexpected keyword argument 'activaton'")
+    for e in (a.value, b.value, c.value):
         assert isinstance(e, TypeError) and isinstance(e, ValueError)
         assert "did you mean activation?" in str(e), str(e)
         assert "massmuscle keys`" not in str(e), "a CLI command in a Python message"
@@ -109,8 +121,10 @@ def test_folder_messages_use_python_arguments(tmp_path):
         r.save(tmp_path)
     assert "force=True" in str(e.value) and "--force" not in str(e.value), str(e.value)
     with pytest.raises(ValueError, match="`dirs`") as e:
-        massmuscle.merge(tmp_path / "nowhere")
+        massmuscle.merge(tmp_path)
     assert "DIR" not in str(e.value)
+    with pytest.raises(FileNotFoundError):
+        massmuscle.merge(tmp_path / "nowhere")
 
 
 def test_a_folder_locked_by_another_thread_says_so(tmp_path):

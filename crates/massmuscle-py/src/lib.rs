@@ -29,7 +29,7 @@ use pyo3::exceptions::{
 };
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -131,6 +131,17 @@ fn config_error(e: &ConfigError, names: Names) -> PyErr {
             let strerror = format!("{field}{point}: {why}");
             return PyOSError::new_err((errno, strerror, path.to_string()));
         }
+    }
+    if file_key && e.allowed.starts_with("a regular file (") && Path::new(&e.value).is_dir() {
+        // EISDIR (21 on Linux and macOS) makes OSError an IsADirectoryError.
+        return PyIsADirectoryError::new_err((
+            21,
+            format!(
+                "{}: a file is needed, this is a folder",
+                python_names(&e.field)
+            ),
+            e.value.clone(),
+        ));
     }
     if e.field == "config" && e.value.starts_with("unknown key `") {
         return Python::attach(|py| package_error(py, "UnknownKeyError", text));
@@ -336,8 +347,8 @@ fn jobs_arg(jobs: Option<i64>) -> PyResult<Option<usize>> {
 
 /// The `TypeError` for a keyword that is not a key, with the library's
 /// suggestions (as Python arguments).
-fn unexpected_keyword(name: &str) -> PyErr {
-    let message = unknown_keyword_message("simulate", name);
+fn unexpected_keyword(function: &str, name: &str) -> PyErr {
+    let message = unknown_keyword_message(function, name);
     Python::attach(|py| package_error(py, "UnknownKeyError", message))
 }
 
@@ -355,17 +366,18 @@ fn has_kind(spec: &KeySpec, v: &toml::Value) -> bool {
     }
 }
 
-/// The table of keys of a `simulate` call: `None` values are left out;
-/// a keyword that is not a key, or a value of the wrong type, is a
-/// `TypeError` naming the argument.
-fn config_table(config: &Bound<'_, PyDict>) -> PyResult<toml::Table> {
+/// The table of keys of a call of `function` (`simulate`, ...): `None`
+/// values are left out; a keyword that is not a key is an
+/// `UnknownKeyError`, a value of the wrong type a `TypeError`, each naming
+/// the argument and the function.
+fn config_table(function: &str, config: &Bound<'_, PyDict>) -> PyResult<toml::Table> {
     let mut table = toml::Table::new();
     for (k, v) in config.iter() {
         let name: String = k
             .extract()
-            .map_err(|_| PyTypeError::new_err("simulate() keywords must be strings"))?;
+            .map_err(|_| PyTypeError::new_err(format!("{function}() keywords must be strings")))?;
         let Some(spec) = key(&name) else {
-            return Err(unexpected_keyword(&name));
+            return Err(unexpected_keyword(function, &name));
         };
         if v.is_none() {
             continue;
@@ -373,7 +385,7 @@ fn config_table(config: &Bound<'_, PyDict>) -> PyResult<toml::Table> {
         let arg = spec.python_name();
         let wrong_type = || -> PyResult<PyErr> {
             Ok(PyTypeError::new_err(format!(
-                "simulate() argument '{arg}' must be {}, not {}",
+                "{function}() argument '{arg}' must be {}, not {}",
                 spec.kind.python_type(),
                 v.get_type().name()?
             )))
@@ -507,7 +519,7 @@ fn config_file<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDic
 #[pyfunction]
 #[pyo3(signature = (config, out, force=false))]
 fn save(py: Python<'_>, config: &Bound<'_, PyDict>, out: PathBuf, force: bool) -> PyResult<()> {
-    let table = config_table(config)?;
+    let table = config_table("simulate", config)?;
     let plan = SimulationConfig::from_table(table)
         .and_then(|c| c.resolve())
         .map_err(|e| config_error(&e, Names::Python))?;
@@ -547,7 +559,7 @@ fn force_velocity_curve<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     use massmuscle::study::force_velocity::{self as fv, DEFAULT_LOADS};
     let jobs = jobs_arg(jobs)?;
-    let table = config_table(config)?;
+    let table = config_table("force_velocity_curve", config)?;
     let cfg = SimulationConfig::from_table(table).map_err(|e| config_error(&e, Names::Python))?;
     if cfg.load.is_some() {
         let e = ConfigError::new(
@@ -595,7 +607,7 @@ fn simulate<'py>(
     record: bool,
     t_eval: Option<Vec<f64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let table = config_table(config)?;
+    let table = config_table("simulate", config)?;
     let plan = SimulationConfig::from_table(table)
         .and_then(|c| c.resolve())
         .map_err(|e| config_error(&e, Names::Python))?;
