@@ -439,13 +439,19 @@ def fake_tqdm(monkeypatch):
     return FakeBar
 
 
+#: A sweep long enough to be interrupted half-way (hundreds of points).
+LONG = {"activation": [round(0.1 + 0.002 * k, 3) for k in range(400)], "masses": 16, "t_end": 0.05}
+
+
 def interrupt(done, total):
+    """Ctrl-C at the first report, long before the end."""
+    assert done < total
     raise KeyboardInterrupt
 
 
 def test_ctrl_c_closes_the_bar_once(fake_tqdm):
     with pytest.raises(KeyboardInterrupt):
-        massmuscle.sweep({"masses": [4, 5, 6], "t_end": 0.01}, jobs=1, progress=True, callback=interrupt)
+        massmuscle.sweep(LONG, jobs=1, progress=True, callback=interrupt)
     assert [b.closed for b in fake_tqdm.made] == [1], "the interrupted bar is left open"
     massmuscle.sweep({"masses": [4, 5, 6], "t_end": 0.01}, jobs=1, progress=True)
     assert [b.closed for b in fake_tqdm.made] == [1, 1]
@@ -455,7 +461,7 @@ def test_ctrl_c_closes_the_bar_once(fake_tqdm):
 def test_the_plain_line_is_ended_once_after_ctrl_c_and_after_the_end(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "tqdm.auto", None)  # no tqdm: the plain line
     with pytest.raises(KeyboardInterrupt):
-        massmuscle.sweep({"masses": [4, 5, 6], "t_end": 0.01}, jobs=1, progress=True, callback=interrupt)
+        massmuscle.sweep(LONG, jobs=1, progress=True, callback=interrupt)
     err = capsys.readouterr().err
     assert err.endswith("\n") and err.count("\n") == 1, repr(err)
     massmuscle.sweep({"masses": [4, 5, 6], "t_end": 0.01}, jobs=1, progress=True)
