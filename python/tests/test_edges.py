@@ -518,6 +518,13 @@ def test_the_lists_python_reads_match_what_a_run_returns(protocol):
     assert summary["status"] in dict(_core.statuses())
 
 
+def test_every_metric_has_a_unit():
+    missing = [m["name"] for m in _core.metrics() if not m["unit"]]
+    assert not missing, f"metrics without a table column or a unit in crates/massmuscle-py/src/lists.rs: {missing}"
+    per_cycle = {m["name"] for m in _core.metrics() if m["per_cycle"]}
+    assert "work_per_cycle_j" in per_cycle and "t_peak_end_force" not in per_cycle
+
+
 def test_pythons_tables_are_the_cores():
     assert massmuscle.UNITS == {s["name"]: s["unit"] for s in _core.series()}
     assert massmuscle._STATUS_MESSAGES == dict(_core.statuses())

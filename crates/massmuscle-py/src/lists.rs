@@ -95,8 +95,10 @@ fn unit_of(kind: MetricKind, name: &str) -> Option<&'static str> {
 
 /// Every metric of every protocol, in the library's field order. The
 /// status and the fields without a table column (the shortening run's
-/// residual and massless comparison, whose units are stated here) aside,
-/// every unit is the table column's.
+/// prestretch, residual and massless comparison, whose units are stated
+/// here) aside, every unit is the table column's; a field with neither
+/// gets the unit "" (python/tests/test_edges.py fails on it), rather than
+/// a panic that would stop the package from importing.
 pub fn metrics() -> Vec<MetricInfo> {
     let mut out = Vec::new();
     for (kind_name, kind, sample) in samples() {
@@ -108,13 +110,9 @@ pub fn metrics() -> Vec<MetricInfo> {
                 continue;
             }
             let unit = match name.as_str() {
-                "prestretch_residual" | "massless_ratio" => "1",
+                "prestretch" | "prestretch_residual" | "massless_ratio" => "1",
                 "massless_strain_rate" => "1/s",
-                // A failure here is a new metric without a table column:
-                // give it one (or a unit above).
-                other => unit_of(kind, other).unwrap_or_else(|| {
-                    panic!("metric {other} of {kind_name} has no table column (no unit)")
-                }),
+                other => unit_of(kind, other).unwrap_or(""),
             };
             out.push(MetricInfo {
                 per_cycle: value.is_array(),
