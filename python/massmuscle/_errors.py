@@ -4,9 +4,9 @@ processes of a pool)."""
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Optional, Tuple, Type
 
-__all__ = ["SimulationError", "MassmuscleWarning"]
+__all__ = ["SimulationError", "MassmuscleWarning", "UnknownKeyError"]
 
 
 class SimulationError(RuntimeError):
@@ -33,11 +33,19 @@ class SimulationError(RuntimeError):
         self.segment = segment
         self.partial = None
 
-    def __reduce__(self):
+    def __reduce__(self) -> Tuple[Type["SimulationError"], Tuple[str, Optional[float], Optional[int]]]:
         return (type(self), (self.message, self.t, self.segment))
 
     def __str__(self) -> str:
         return self.message
+
+
+class UnknownKeyError(TypeError, ValueError):
+    """A key that is not a simulation key, in :func:`massmuscle.simulate`'s
+    keywords or in a sweep spec (the message suggests the nearest keys).
+    Both a :class:`TypeError` (as Python raises for an unexpected keyword)
+    and a :class:`ValueError` (as for a bad value in a spec), so the same
+    mistake is caught by the same ``except`` everywhere."""
 
 
 class MassmuscleWarning(UserWarning):
@@ -48,3 +56,4 @@ class MassmuscleWarning(UserWarning):
 
 SimulationError.__module__ = "massmuscle"
 MassmuscleWarning.__module__ = "massmuscle"
+UnknownKeyError.__module__ = "massmuscle"

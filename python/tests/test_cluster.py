@@ -57,15 +57,18 @@ def test_bad_shards_and_incomplete_merges_are_value_errors(tmp_path):
     massmuscle.sweep(SPEC, out=out, shard=(2, 3))
     with pytest.raises(ValueError, match=r"shard 1/3: no folder .*: all its 4 points are missing: 1, 3, 8, 10") as e:
         massmuscle.merge(out)
-    assert "--shard 1/3" in str(e.value)
+    assert "shard=(1, 3))" in str(e.value) and "--shard" not in str(e.value), str(e.value)
     assert not (out / "sweep.csv").exists(), "nothing is written for an incomplete merge"
     # Another spec's shard folder is refused.
     other = tmp_path / "other"
     massmuscle.sweep({"activation": [0.3, 0.4, 0.5]}, out=other, shard=(1, 3))
     with pytest.raises(ValueError, match="the shards differ: spec"):
         massmuscle.merge([out, other / "shards" / "1-of-3"], out=tmp_path / "m")
-    with pytest.raises(ValueError, match="DIR"):
+    with pytest.raises(FileNotFoundError, match="dirs"):
         massmuscle.merge(tmp_path / "nowhere")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="`dirs`"):
+        massmuscle.merge(tmp_path / "empty")
     # Completing it makes the merge work.
     massmuscle.sweep(SPEC, out=out, shard=(1, 3))
     assert len(massmuscle.merge(os.fspath(out))["mass_kg"]) == 12
