@@ -62,10 +62,22 @@ impl SimulationError {
             | SolverError::TooManySteps { t, .. }
             | SolverError::Cancelled { t } => *t,
         };
+        // The time is the error's own field (its message shows it once).
+        let message = match &e {
+            SolverError::StepSizeTooSmall { h, cause, .. } => match cause {
+                Some(c) => format!("step size {h:.3e} s too small: {c}"),
+                None => format!("step size {h:.3e} s too small"),
+            },
+            SolverError::TooManySteps { max_steps, .. } => format!(
+                "more than {max_steps} steps were needed; raise max-steps or loosen the tolerances"
+            ),
+            SolverError::Cancelled { .. } => "cancelled".to_string(),
+            SolverError::InitialState(_) => e.to_string(),
+        };
         Self {
             t,
             segment,
-            message: e.to_string(),
+            message,
             partial: None,
         }
     }
@@ -143,6 +155,26 @@ impl Error {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_failed_simulation_states_its_time_once() {
+        for e in [
+            SolverError::StepSizeTooSmall {
+                t: 0.25,
+                h: 0.0,
+                cause: None,
+            },
+            SolverError::TooManySteps {
+                t: 0.25,
+                max_steps: 10,
+            },
+            SolverError::Cancelled { t: 0.25 },
+        ] {
+            let text = SimulationError::from_solver(e, None).to_string();
+            assert_eq!(text.matches("t = ").count(), 1, "{text}");
+            assert!(text.contains("2.500000000e-1 s"), "{text}");
+        }
+    }
 
     #[test]
     fn numbers_in_messages_are_short() {

@@ -452,3 +452,114 @@ fn rise_times_are_polished_on_the_landed_state() {
         assert!(err < 3e-9, "{err:e}");
     }
 }
+
+/// The work per cycle of a work loop at `f` Hz whose bursts (`duty`, at the
+/// loop's frequency) start at `onset`.
+fn bursts_work(f: f64, duty: f64, onset: f64) -> Result<Vec<f64>, massmuscle::Error> {
+    let text = format!(
+        "fibre = \"fast\"\nmasses = 8\nprotocol = \"sinusoid\"\nfrequency = {f}\ncycles = 3\n\
+         excitation = \"bursts\"\nburst-frequency = {f}\nduty = {duty}\nexcitation-on = {onset}\n\
+         excitation-max = 1\n"
+    );
+    let o = simulate(&plan(&text), false)?;
+    Ok(work_loop(&o).work_per_cycle_j.clone())
+}
+
+/// Issue 23, item 4: a burst edge within rounding of a cycle end (0.15 +
+/// 0.55 / 3 against 1 / 3) failed with "step size too small". Every point
+/// of a frequency x duty x onset grid runs, and where edges coincide the
+/// result is continuous with an onset a nanosecond later.
+#[test]
+fn coinciding_breakpoints_of_a_phase_duty_onset_grid_all_run() {
+    let mut coinciding = 0;
+    for f in [3.0, 7.0] {
+        for duty in [0.1, 0.2, 0.3, 0.4, 0.45, 0.55, 0.6, 0.7, 0.9] {
+            for j in 0..7 {
+                let onset = j as f64 * 0.05;
+                let work = bursts_work(f, duty, onset)
+                    .unwrap_or_else(|e| panic!("f {f} duty {duty} onset {onset}: {e}"));
+                assert_eq!(work.len(), 3);
+                // Does a burst edge fall within 1e-12 of a cycle end?
+                let edges =
+                    (0..=3 * 7).flat_map(|k| [onset + k as f64 / f, onset + (k as f64 + duty) / f]);
+                let near = edges.into_iter().any(|e| {
+                    (1..=3).any(|c| {
+                        let end = c as f64 / f;
+                        e != end && (e - end).abs() < 1e-12
+                    })
+                });
+                if near {
+                    coinciding += 1;
+                    let shifted = bursts_work(f, duty, onset + 1e-9).unwrap();
+                    for (a, b) in work.iter().zip(&shifted) {
+                        assert!(
+                            (a - b).abs() <= 1e-5 * b.abs(),
+                            "f {f} duty {duty} onset {onset}: {work:?} vs {shifted:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+    assert!(coinciding > 0, "the grid holds no coinciding edge");
+}
+
+/// Issue 23, item 4: a strain-table row at 0.30000000000000004 and an
+/// excitation onset at 0.3 are one breakpoint.
+#[test]
+fn a_strain_table_row_and_an_excitation_edge_a_rounding_apart_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("s.csv");
+    let row = 0.1 + 0.2;
+    assert_ne!(row, 0.3);
+    std::fs::write(&file, format!("time_s,strain\n0,0\n{row:?},0.01\n0.6,0\n")).unwrap();
+    let text = format!(
+        "masses = 8\nprotocol = \"strain-table\"\nstrain-file = \"{}\"\nexcitation = \"step\"\n",
+        file.display()
+    );
+    let o = simulate(&plan(&format!("{text}excitation-on = 0.3\n")), false).unwrap();
+    let later = simulate(
+        &plan(&format!("{text}excitation-on = 0.300000001\n")),
+        false,
+    )
+    .unwrap();
+    let (a, b) = (
+        o.energetics.unwrap().work_j,
+        later.energetics.unwrap().work_j,
+    );
+    assert!((a - b).abs() <= 1e-5 * b.abs(), "{a} vs {b}");
+}
+
+/// Issue 23, item 5: the work loop with N = 1024 and 4096 failed at t = 0
+/// ("step size 0 too small": the starting-step probe over the whole first
+/// piece overflowed). With a step limit, both now get past t = 0 and stop
+/// for the step limit instead (a whole run at N = 1024 takes 80k steps).
+#[test]
+fn the_work_loop_starts_at_n_1024_and_4096() {
+    for n in [1024, 4096] {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../examples/work_loop.toml"
+        ))
+        .unwrap();
+        let p =
+            plan(&format!("{text}\nmasses = {n}\nmax-steps = 30\n").replace("masses = 8\n", ""));
+        assert_eq!(p.muscle.masses, n);
+        let e = simulate(&p, false).unwrap_err().to_string();
+        assert!(e.contains("more than 30 steps"), "N = {n}: {e}");
+    }
+}
+
+/// The whole work loop at N = 1024 (about 80 s in release on one core).
+#[test]
+#[ignore = "about 80 s in release"]
+fn the_work_loop_runs_at_n_1024() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../examples/work_loop.toml"
+    ))
+    .unwrap();
+    let p = plan(&text.replace("masses = 8\n", "masses = 1024\n"));
+    let o = simulate(&p, false).unwrap();
+    assert_eq!(work_loop(&o).work_per_cycle_j.len(), 3);
+}

@@ -110,10 +110,33 @@ pub fn run_events<S: OdeSystem + Piecewise>(
     };
     sys.enter_piece(0.0);
     let next_stop = |t: f64| stops.iter().copied().find(|&s| s > t);
-    let bound = |t: f64| {
+    let next_edge = |t: f64| {
         let b = sys.next_breakpoint(t).map_or(t_final, |b| b.min(t_final));
         next_stop(t).map_or(b, |s| s.min(b))
     };
+    // The end of the next step: the next breakpoint, stop or the final
+    // time, with the edges that coincide with it (see [`coincide`]).
+    let bound = |t: f64| {
+        let mut b = next_edge(t);
+        while b < t_final {
+            let c = next_edge(b);
+            if !coincide(b, c) {
+                break;
+            }
+            b = c;
+        }
+        b
+    };
+    // The last breakpoint that coincides with `t` (or `t`): the piece to
+    // enter there.
+    let last_coinciding_breakpoint = |t: f64| {
+        let mut te = t;
+        while let Some(b) = sys.next_breakpoint(te).filter(|&b| coincide(te, b)) {
+            te = b;
+        }
+        te
+    };
+    let mut stops_passed = 0;
     let mut at_stops = Vec::new();
     let mut ode =
         Radau5::new(sys, 0.0, y0, bound(0.0), opts).map_err(|e| fail(e, 0.0, y0, &mut None))?;
@@ -221,20 +244,25 @@ pub fn run_events<S: OdeSystem + Piecewise>(
         }
         if ode.finished() {
             let t = ode.t();
-            if stops.contains(&t) {
-                at_stops.push((t, ode.quadratures().to_vec()));
+            // Every stop reached (one that coincides with a breakpoint just
+            // after it is reached there).
+            while let Some(&s) = stops.get(stops_passed).filter(|&&s| s <= t) {
+                at_stops.push((s, ode.quadratures().to_vec()));
+                stops_passed += 1;
             }
             if t >= t_final {
                 return Ok(finish(ode, LoopEnd::Finished, traj, at_stops));
             }
-            if sys.next_breakpoint(ode.t_prev()).is_none_or(|b| b > t) {
+            let piece_start = last_coinciding_breakpoint(t);
+            if piece_start == t && sys.next_breakpoint(ode.t_prev()).is_none_or(|b| b > t) {
                 // Only a stop: the system is smooth here, carry on.
                 ode.set_t_bound(bound(t));
                 continue;
             }
-            // A breakpoint: onto the next piece, and restart there.
-            sys.enter_piece(t);
-            ode.set_t_bound(bound(t));
+            // A breakpoint (or several that coincide): onto the piece after
+            // them, and restart there.
+            sys.enter_piece(piece_start);
+            ode.set_t_bound(bound(piece_start));
             ode.restart()
                 .map_err(|e| fail(e, ode.t(), ode.y(), &mut traj))?;
             if let Some(tr) = traj.as_mut() {
@@ -249,6 +277,19 @@ pub fn run_events<S: OdeSystem + Piecewise>(
             }
         }
     }
+}
+
+/// Breakpoints, stops and the final time closer than this, relative to
+/// the time, are one edge: a step between them would be a few rounding
+/// units long, below the smallest step the solver takes (a burst edge
+/// computed as `on + (k + duty) / f` that falls on a cycle end `k / f`,
+/// a strain-table row at 0.30000000000000004 and an onset at 0.3). The
+/// pieces' formulas hold to within this of their ends.
+pub const COINCIDENT_RTOL: f64 = 1e-12;
+
+/// Whether edge `b` after edge `a` is the same edge ([`COINCIDENT_RTOL`]).
+fn coincide(a: f64, b: f64) -> bool {
+    b - a <= COINCIDENT_RTOL * a.abs().max(b.abs())
 }
 
 /// Records the solver's current state (if a trajectory is kept), and

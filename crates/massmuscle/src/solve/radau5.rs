@@ -461,19 +461,29 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
         } else {
             0.01 * d0 / d1
         };
-        let h0 = h0.min(span);
-        for i in 0..self.n {
-            self.scratch[i] = self.y[i] + h0 * self.f0[i];
+        let mut h0 = h0.min(span);
+        let mut d2 = f64::INFINITY;
+        // An explicit Euler probe far out can overflow (a long chain whose
+        // first piece is long: f(y + h0 f0) is infinite, and h1 would be 0):
+        // probe nearer until the difference is finite.
+        for _ in 0..10 {
+            for i in 0..self.n {
+                self.scratch[i] = self.y[i] + h0 * self.f0[i];
+            }
+            let probe = self.sys.rhs(self.t + h0, &self.scratch, &mut self.scratch2);
+            self.stats.rhs_evals += 1;
+            if probe.is_err() {
+                return h0 * 1e-3;
+            }
+            for i in 0..self.n {
+                self.scratch2[i] -= self.f0[i];
+            }
+            d2 = scaled_rms(&self.scratch2, &self.scal) / h0;
+            if d2.is_finite() {
+                break;
+            }
+            h0 *= 1e-3;
         }
-        let probe = self.sys.rhs(self.t + h0, &self.scratch, &mut self.scratch2);
-        self.stats.rhs_evals += 1;
-        if probe.is_err() {
-            return h0 * 1e-3;
-        }
-        for i in 0..self.n {
-            self.scratch2[i] -= self.f0[i];
-        }
-        let d2 = scaled_rms(&self.scratch2, &self.scal) / h0;
         let h1 = if d1.max(d2) <= 1e-15 {
             (h0 * 1e-3).max(1e-6)
         } else {
