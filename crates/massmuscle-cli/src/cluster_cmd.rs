@@ -3,6 +3,7 @@
 //! Parsing, `sbatch` and messages only; the work is the library's.
 
 use clap::Args;
+use massmuscle::study::limits;
 use massmuscle::study::merge::shell_quote;
 use massmuscle::study::{
     merge_shards, run_shard, run_study_shard, study_spec, write_slurm_scripts, Shard, ShardReport,
@@ -134,7 +135,9 @@ pub fn sweep_shard(
     opts: &SweepOptions,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<(), Error> {
+    let shard_text = shard;
     let shard = parse_shard(shard)?;
+    check_shard_work(spec, shard, shard_text, opts)?;
     let work = ShardWork::Sweep {
         spec_path: Some(absolute(spec_path).display().to_string()),
     };
@@ -151,9 +154,66 @@ pub fn study_shard(
     opts: &SweepOptions,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<(), Error> {
+    let shard_text = shard;
     let shard = parse_shard(shard)?;
+    check_shard_work(
+        &SweepSpec::parse(&study_spec(masses))?,
+        shard,
+        shard_text,
+        opts,
+    )?;
     let r = run_study_shard(out, masses, shard, opts, progress)?;
     print_shard("the study", &r, out);
+    Ok(())
+}
+
+/// A shard started by hand is held to the work limit of a local sweep
+/// (its own points, on its threads); a Slurm task (`--shard slurm...`) was
+/// checked against its time limit when the scripts were written.
+fn check_shard_work(
+    spec: &SweepSpec,
+    shard: Shard,
+    text: &str,
+    opts: &SweepOptions,
+) -> Result<(), Error> {
+    if text.starts_with("slurm") {
+        return Ok(());
+    }
+    let jobs = limits::jobs(opts.jobs)?;
+    let work = limits::points_estimate(spec, &|i| shard.contains(i));
+    limits::check_work(work / jobs as f64, opts.force, &format!("shard {shard}"))?;
+    Ok(())
+}
+
+/// The estimated wall time of the slowest array task, s; refused beyond
+/// the tasks' `--time` (unless forced), said when over an hour.
+fn check_task_work(spec: &SweepSpec, opts: &SlurmOptions, force: bool) -> Result<(), Error> {
+    let per_task = (0..opts.tasks)
+        .filter_map(|i| Shard::new(i, opts.tasks).ok())
+        .map(|s| limits::points_estimate(spec, &|i| s.contains(i)))
+        .fold(0.0, f64::max)
+        / opts.cpus_per_task.max(1) as f64;
+    let hours = per_task / 3600.0;
+    if let Some(time) = &opts.time {
+        let limit = massmuscle::study::slurm::check_time(time)? as f64;
+        if per_task > limit && !force {
+            return Err(ConfigError::new(
+                "time",
+                time,
+                format!(
+                    "a limit above each task's estimated {hours:.2} hours (more --tasks or --cpus-per-task, \
+                     a longer --time, or --force to write the scripts anyway)"
+                ),
+            )
+            .into());
+        }
+    }
+    if per_task > limits::WORK_LIMIT_SECONDS {
+        eprintln!(
+            "warning: each array task is estimated at up to {hours:.1} hours of work; \
+             give the tasks a --time that allows it"
+        );
+    }
     Ok(())
 }
 
@@ -167,8 +227,10 @@ pub fn no_slurm_flags(flags: &SlurmFlags) -> Result<(), Error> {
 
 /// `massmuscle slurm SPEC ...`.
 pub fn slurm(args: &SlurmArgs) -> Result<(), Error> {
-    let text = std::fs::read_to_string(&args.spec).map_err(|e| Error::io(&args.spec, e))?;
-    let spec = SweepSpec::parse(&text).map_err(|mut e| {
+    // The reader of every command's input files: a FIFO, a folder, a
+    // binary or missing file is bad input (2), never a hang or a 3.
+    let text = massmuscle::config::read_input_file(&args.spec, "spec")?;
+    let (spec, text) = SweepSpec::parse_file(&text, &args.spec).map_err(|mut e| {
         e.value = format!("{}: {}", args.spec.display(), e.value);
         Error::Config(e)
     })?;
@@ -215,6 +277,7 @@ fn submit_jobs(
 ) -> Result<(), Error> {
     let opts = flags.options()?;
     opts.check(spec.points.len())?;
+    check_task_work(spec, &opts, force)?;
     let program = std::env::current_exe()
         .and_then(std::fs::canonicalize)
         .map_err(|e| {

@@ -250,12 +250,25 @@ struct ForceVelocityArgs {
     /// Loads as fractions of F0, comma-separated (default: 12 loads from 0.01 to 0.9 of the isometric force, i.e. times the activation).
     #[arg(long, value_delimiter = ',', value_name = "F/F0,...")]
     loads: Option<Vec<f64>>,
-    /// Folder for the table, the fit and the figure.
+    /// Folder for the table, the fit and the figure (new, empty, or a force-velocity folder, which is replaced whole; a link to a folder is followed).
     #[arg(long, value_name = "DIR", default_value = "force-velocity")]
     out: PathBuf,
-    /// Worker threads (default: one per core).
+    /// Write into an --out folder that holds other files than a force-velocity run's.
     #[arg(long)]
+    force: bool,
+    /// Worker threads, at most 8 per core [default: one per core].
+    #[arg(long, value_parser = jobs_arg)]
     jobs: Option<usize>,
+}
+
+/// The one parser of every command's `--jobs`: an integer from 1 to
+/// [`massmuscle::study::limits::max_jobs`] (a typo such as `--jobs 100000`
+/// would start thousands of threads).
+pub fn jobs_arg(text: &str) -> Result<usize, String> {
+    let n = text.parse::<usize>().map_err(|_| {
+        massmuscle::ConfigError::new("jobs", text, "an integer from 1 to 8 per core").to_string()
+    })?;
+    massmuscle::study::limits::jobs(Some(n)).map_err(|e| e.to_string())
 }
 
 fn force_velocity(args: &ForceVelocityArgs) -> Result<(), Error> {
@@ -272,13 +285,17 @@ fn force_velocity(args: &ForceVelocityArgs) -> Result<(), Error> {
         .into());
     }
     let plan = config.resolve()?;
+    use massmuscle::output::atomic::{check_folder, write_folder_atomic, FORCE_VELOCITY_FOLDER};
+    let target = check_folder(&args.out, FORCE_VELOCITY_FOLDER, args.force)?;
     let q = plan.muscle.activation;
     let loads = args
         .loads
         .clone()
         .unwrap_or_else(|| DEFAULT_LOADS.iter().map(|l| l * q).collect());
     let curve = force_velocity_curve(&plan, &loads, args.jobs)?;
-    write_force_velocity(&args.out, &curve)?;
+    write_folder_atomic(&args.out, target, FORCE_VELOCITY_FOLDER, &|dir| {
+        write_force_velocity(dir, &curve)
+    })?;
     println!("load F/F0   peak rate (1/s)   massless (1/s)   ratio   status");
     for p in &curve.points {
         println!(

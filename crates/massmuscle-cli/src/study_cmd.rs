@@ -22,7 +22,7 @@ pub struct StudyArgs {
     #[arg(long)]
     masses: Option<usize>,
     /// Worker threads, at most 8 per core [default: one per core].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::jobs_arg)]
     jobs: Option<usize>,
     /// Discard results of a different spec found in the folder, and run
     /// even if the work estimate exceeds an hour.
@@ -47,7 +47,7 @@ pub struct SweepArgs {
     #[arg(long, default_value = "massmuscle-sweep")]
     out: PathBuf,
     /// Worker threads, at most 8 per core [default: one per core].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::jobs_arg)]
     jobs: Option<usize>,
     /// Discard results of a different spec found in the folder, and run
     /// even if the work estimate exceeds an hour.
@@ -193,7 +193,7 @@ fn workloop_study(args: &StudyArgs) -> Result<(), Error> {
 pub fn sweep(args: &SweepArgs) -> Result<(), Error> {
     check_jobs(args.jobs)?;
     let text = massmuscle::config::read_input_file(&args.spec, "spec")?;
-    let spec = SweepSpec::parse(&text).map_err(|mut e| {
+    let (spec, text) = SweepSpec::parse_file(&text, &args.spec).map_err(|mut e| {
         e.value = format!("{}: {}", args.spec.display(), e.value);
         Error::Config(e)
     })?;

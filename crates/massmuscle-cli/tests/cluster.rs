@@ -707,5 +707,117 @@ fn the_study_runs_in_shards_and_merges_into_the_local_study() {
         err.contains("massmuscle study --masses 4 --shard 1/3 --out"),
         "{err}"
     );
-    assert!(err.contains("or on Slurm: sbatch --array=1 "), "{err}");
+    // Issue 23, item 30: the stale merge job is named, with its cancel.
+    assert!(err.contains("--array=1 "), "{err}");
+    assert!(
+        err.contains("DependencyNeverSatisfied") && err.contains("scancel"),
+        "{err}"
+    );
+    assert!(
+        err.contains("--dependency=afterok:") && err.contains("merge.sbatch"),
+        "{err}"
+    );
+}
+
+/// Issue 23, item 22: `merge` took another spec's journal. Shards of A in
+/// S and of A2 (same swept keys, another fixed key) in T: a journal, or a
+/// single line, copied from T into S is refused by merge, and a local
+/// sweep does not resume a record appended from another spec.
+#[test]
+fn merge_and_resume_refuse_another_specs_journal_and_lines() {
+    let (dir, a) = setup("masses = [3, 4, 5]\nt-end = 1e-3\nactivation = 0.5\n");
+    let a2 = dir.path().join("a2.toml");
+    std::fs::write(&a2, "masses = [3, 4, 5]\nt-end = 1e-3\nactivation = 0.7\n").unwrap();
+    let (sd, td) = (dir.path().join("S"), dir.path().join("T"));
+    for i in 0..3 {
+        let shard = format!("{i}/3");
+        ok(&["sweep", s(&a), "--shard", &shard, "--out", s(&sd)]);
+        ok(&["sweep", s(&a2), "--shard", &shard, "--out", s(&td)]);
+    }
+    let journal = |root: &Path| root.join("shards/1-of-3/results.jsonl");
+    let original = bytes(&journal(&sd));
+    std::fs::copy(journal(&td), journal(&sd)).unwrap();
+    let e = bad(&["merge", s(&sd)]);
+    assert!(e.contains("another spec"), "{e}");
+    // One copied line after the shard's own.
+    let theirs = String::from_utf8(bytes(&journal(&td))).unwrap();
+    let line = theirs.lines().nth(1).unwrap();
+    let mut mixed = String::from_utf8(original.clone()).unwrap();
+    mixed.push_str(line);
+    mixed.push('\n');
+    std::fs::write(journal(&sd), mixed).unwrap();
+    let e = bad(&["merge", s(&sd)]);
+    assert!(e.contains("another spec"), "{e}");
+    std::fs::write(journal(&sd), &original).unwrap();
+    ok(&["merge", s(&sd)]);
+
+    // A local sweep of A, with one line of A2 in place of its own record.
+    let local = dir.path().join("local");
+    ok(&["sweep", s(&a), "--out", s(&local)]);
+    let table = bytes(&local.join("sweep.csv"));
+    let text = std::fs::read_to_string(local.join("results.jsonl")).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    let shard0 = std::fs::read_to_string(td.join("shards/0-of-3/results.jsonl")).unwrap();
+    let foreign = shard0.lines().find(|l| l.contains("\"index\":0")).unwrap();
+    lines.retain(|l| !l.contains("\"index\":0"));
+    lines.push(foreign);
+    std::fs::write(local.join("results.jsonl"), lines.join("\n") + "\n").unwrap();
+    let o = run(&["sweep", s(&a), "--out", s(&local)]);
+    assert!(o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("another spec"), "{err}");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("1 computed"));
+    assert_eq!(bytes(&local.join("sweep.csv")), table);
+}
+
+/// Issue 23, item 23: a spec's relative `excitation-file` is read from the
+/// spec's folder (shards started from two working folders read one file),
+/// and the file's content is part of the spec: an edited table is not
+/// resumed as the old one.
+#[test]
+fn input_files_are_taken_from_the_specs_folder_and_their_content_is_part_of_the_spec() {
+    let (dir, spec) = setup(
+        "masses = [3, 4]\nt-end = 0.01\nexcitation = \"table\"\nexcitation-file = \"e.csv\"\n",
+    );
+    std::fs::write(
+        dir.path().join("e.csv"),
+        "time_s,excitation\n0,0\n0.005,1\n",
+    )
+    .unwrap();
+    let (w1, w2) = (dir.path().join("w1"), dir.path().join("w2"));
+    std::fs::create_dir(&w1).unwrap();
+    std::fs::create_dir(&w2).unwrap();
+    // A decoy of the same name in the first working folder.
+    std::fs::write(w1.join("e.csv"), "time_s,excitation\n0,1\n").unwrap();
+    let out = dir.path().join("out");
+    for (i, w) in [&w1, &w2].iter().enumerate() {
+        let o = bin()
+            .args([
+                "sweep",
+                s(&spec),
+                "--shard",
+                &format!("{i}/2"),
+                "--out",
+                s(&out),
+            ])
+            .current_dir(w)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    ok(&["merge", s(&out)]);
+    let local = dir.path().join("local");
+    ok(&["sweep", s(&spec), "--out", s(&local)]);
+    assert_eq!(
+        bytes(&out.join("sweep.csv")),
+        bytes(&local.join("sweep.csv"))
+    );
+    // The table edited: the old results are of another spec.
+    std::fs::write(
+        dir.path().join("e.csv"),
+        "time_s,excitation\n0,0\n0.005,0.5\n",
+    )
+    .unwrap();
+    let e = bad(&["sweep", s(&spec), "--out", s(&local)]);
+    assert!(e.contains("`out`") && e.contains("--force"), "{e}");
 }

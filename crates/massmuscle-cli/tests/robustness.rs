@@ -316,6 +316,71 @@ fn catalogue() -> Vec<(Input, i32, &'static str)> {
             2,
             "--force",
         ),
+        // -- issue 23: a swept key with no effect (1), a point count that
+        // overflowed to 0 (15), two spellings of a key (18), a run's
+        // implied end unbounded (24), a work loop with no whole cycle (25)
+        (
+            Spec("cycles = [1, 2, 3]\nprotocol = \"sinusoid\"\nfrequency = 2\nmasses = 4\nt_end = 0.75\n"),
+            2,
+            "`cycles`",
+        ),
+        (Spec("masses = [4, 4]\nt-end = 1e-3\n"), 2, "`masses`"),
+        (
+            Spec("masses = { start = 2, stop = 65537, step = 1 }\nscale = { start = 2, stop = 65537, step = 1 }\n\
+                  load = { start = 2, stop = 65537, step = 1 }\nt-end = { start = 2, stop = 65537, step = 1 }\n"),
+            2,
+            "more than 1000000 points",
+        ),
+        (Config("t-end = 0.01\nt_end = 0.02\n"), 2, "`t-end` and `t_end`"),
+        (Spec("t-end = 0.01\nt_end = [0.02, 0.03]\n"), 2, "`t-end` and `t_end`"),
+        (
+            Line(&["simulate", "--protocol", "strain-table", "--strain-file", "{dir}/far.csv", "--masses", "4"]),
+            2,
+            "`strain-file`",
+        ),
+        (
+            Line(&["simulate", "--protocol", "sinusoid", "--frequency", "1e-9", "--cycles", "10000", "--masses", "4"]),
+            2,
+            "`cycles`",
+        ),
+        (
+            Line(&["simulate", "--protocol", "sinusoid", "--frequency", "2", "--t-end", "0.1", "--masses", "4"]),
+            2,
+            "`t-end`",
+        ),
+        (
+            Line(&["simulate", "--protocol", "sinusoid", "--frequency", "2", "--cycles", "1", "--t-end", "1.7", "--masses", "4"]),
+            2,
+            "`cycles`",
+        ),
+        // -- issue 23: one --jobs parser (6, 19), distinct loads (19), one
+        // rule for a folder of other files (19), one input-file reader (17)
+        (Line(&["force-velocity", "--jobs", "100000", "--out", "{dir}/fv"]), 2, "`jobs`"),
+        (Line(&["force-velocity", "--jobs", "0", "--out", "{dir}/fv"]), 2, "`jobs`"),
+        (
+            Line(&["force-velocity", "--loads", "0.3,0.3", "--masses", "4", "--out", "{dir}/fv"]),
+            2,
+            "`loads`",
+        ),
+        (Line(&["force-velocity", "--masses", "4", "--out", "{dir}/foreign"]), 2, "`out`"),
+        (Line(&["sweep", "{dir}/ok.toml", "--out", "{dir}/foreign"]), 2, "`out`"),
+        (Line(&["slurm", "{dir}/fifo", "--tasks", "2", "--out", "{dir}/s"]), 2, "`spec`"),
+        (Line(&["slurm", "/nonexistent.toml", "--tasks", "2", "--out", "{dir}/s"]), 2, "`spec`"),
+        (Line(&["slurm", "{dir}", "--tasks", "2", "--out", "{dir}/s"]), 2, "`spec`"),
+        (Line(&["slurm", "{dir}/latin1.toml", "--tasks", "2", "--out", "{dir}/s"]), 2, "UTF-8"),
+        (Line(&["slurm", "{dir}/ok.toml", "--tasks", "2", "--out", "{dir}/a-file"]), 2, "`out`"),
+        // -- issue 23, item 26: a shard is held to the work limit; a Slurm
+        // task beyond its --time is refused
+        (
+            Line(&["sweep", "{dir}/huge.toml", "--shard", "0/2", "--out", "{dir}/huge-shard"]),
+            2,
+            "--force",
+        ),
+        (
+            Line(&["slurm", "{dir}/huge.toml", "--tasks", "2", "--time", "01:00:00", "--out", "{dir}/huge-slurm"]),
+            2,
+            "`time`",
+        ),
         // -- usage errors (clap)
         (Line(&["simulate", "--no-such-flag"]), 2, "--no-such-flag"),
         (Line(&["frobnicate"]), 2, "frobnicate"),
@@ -332,6 +397,10 @@ fn scratch() -> tempfile::TempDir {
         big.write_all(line.as_bytes()).unwrap();
     }
     std::fs::write(d.join("a-file"), "not a folder").unwrap();
+    std::fs::write(d.join("far.csv"), "time_s,strain\n0,0\n1e300,0.01\n").unwrap();
+    // A FIFO that nobody writes: reading it as a spec would hang.
+    let fifo = Command::new("mkfifo").arg(d.join("fifo")).status().unwrap();
+    assert!(fifo.success());
     std::fs::create_dir(d.join("foreign")).unwrap();
     std::fs::write(d.join("foreign/thesis.tex"), "mine").unwrap();
     std::fs::write(
@@ -751,4 +820,143 @@ mod random {
             }
         }
     }
+}
+
+/// Issue 23, item 27: the run folder of a work loop (with its figure) and
+/// a force-velocity folder are recognised as massmuscle's on a second run
+/// into them; forced into a folder of other files, a run leaves no file of
+/// an earlier run beside its own.
+#[test]
+fn work_loop_and_force_velocity_folders_are_recognised_as_run_folders() {
+    let root = tempfile::tempdir().unwrap();
+    let w = root.path().join("W");
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/work_loop.toml");
+    for _ in 0..2 {
+        let o = run(&[
+            "simulate",
+            "--config",
+            config,
+            "--masses",
+            "4",
+            "--out",
+            w.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    assert!(w.join("work_loops.png").exists());
+    // Forced into a folder of other files that also holds an old figure:
+    // an isotonic run (no work loop) removes it and keeps the other file.
+    std::fs::write(w.join("notes.txt"), "mine").unwrap();
+    let o = run(&[
+        "simulate",
+        "--masses",
+        "4",
+        "--t-end",
+        "1e-3",
+        "--force",
+        "--out",
+        w.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        !w.join("work_loops.png").exists(),
+        "an old run's figure stayed"
+    );
+    assert!(w.join("notes.txt").exists());
+    let fv = root.path().join("fv");
+    for _ in 0..2 {
+        let o = run(&[
+            "force-velocity",
+            "--masses",
+            "3",
+            "--loads",
+            "0.2,0.5",
+            "--jobs",
+            "1",
+            "--out",
+            fv.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let mut names = files(&fv);
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "force_velocity.csv",
+            "force_velocity.json",
+            "force_velocity.png",
+            "force_velocity.svg"
+        ]
+    );
+}
+
+/// Issue 23, item 29: an `--out` that is a symbolic link to a folder is
+/// followed (the link stays a link), for simulate and force-velocity.
+#[test]
+fn an_out_that_is_a_link_to_a_folder_is_followed() {
+    let root = tempfile::tempdir().unwrap();
+    let real = root.path().join("real");
+    std::fs::create_dir(&real).unwrap();
+    let link = root.path().join("link");
+    std::os::unix::fs::symlink(&real, &link).unwrap();
+    for _ in 0..2 {
+        let o = run(&[
+            "simulate",
+            "--masses",
+            "4",
+            "--t-end",
+            "1e-3",
+            "--out",
+            link.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        assert!(real.join("summary.json").exists());
+    }
+    let dangling = root.path().join("dangling");
+    std::os::unix::fs::symlink(root.path().join("nowhere"), &dangling).unwrap();
+    let o = run(&[
+        "simulate",
+        "--masses",
+        "4",
+        "--t-end",
+        "1e-3",
+        "--out",
+        dangling.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("`out`"), "{}", stderr(&o));
+}
+
+/// Issue 23, item 28: force-velocity on a full disk exits 3 and leaves no
+/// truncated figure (every output goes through the atomic writer).
+#[test]
+fn force_velocity_on_a_full_disk_gives_code_3_and_no_partial_file() {
+    let Some(disk) = SmallDisk::mount("64k") else {
+        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+        return;
+    };
+    let out = disk.path.path().join("fv");
+    let o = run(&[
+        "force-velocity",
+        "--masses",
+        "3",
+        "--loads",
+        "0.2,0.5,0.7",
+        "--jobs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    no_panic(&o);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    assert!(
+        files(disk.path.path()).is_empty(),
+        "left behind: {:?}",
+        files(disk.path.path())
+    );
 }

@@ -41,7 +41,7 @@ fn sweep_output_does_not_depend_on_the_number_of_threads() {
     assert!(lines[0].starts_with('#'));
     assert_eq!(
         lines[1],
-        "fibre,activation,scale,mass_kg,simulation,prestretch,max_strain_rate,max_strain_rate_ratio,t_peak,length_at_peak,status,message"
+        "fibre,activation,scale,mass_kg,simulation,prestretch_used,max_strain_rate,max_strain_rate_ratio,t_peak,length_at_peak,status,message"
     );
     assert_eq!(lines.len(), 2 + 2 * 3 * 5 * 2);
     assert!(lines[2].starts_with("slow,0.2,1,") && lines[2].contains(",I,,"));
@@ -226,7 +226,7 @@ fn the_study_writes_its_table_figures_and_report_with_the_expected_trends() {
     assert!(lines.next().unwrap().starts_with('#'));
     assert_eq!(
         lines.next().unwrap(),
-        "fibre,activation,scale,mass_kg,simulation,prestretch,max_strain_rate,max_strain_rate_ratio,t_peak,length_at_peak,status,message"
+        "fibre,activation,scale,mass_kg,simulation,prestretch_used,max_strain_rate,max_strain_rate_ratio,t_peak,length_at_peak,status,message"
     );
     let rows: Vec<Vec<String>> = lines
         .map(|l| l.splitn(12, ',').map(String::from).collect())

@@ -48,11 +48,21 @@ fn the_study_table_is_bit_for_bit_what_it_was() {
     let (first, rest) = text.split_once('\n').unwrap();
     assert!(first.starts_with("# massmuscle "), "{first}");
     assert_eq!(rest.lines().count(), 901);
+    // Issue 23, item 1: unique column names.
+    let header: Vec<&str> = rest.lines().next().unwrap().split(',').collect();
+    let unique: std::collections::BTreeSet<&str> = header.iter().copied().collect();
+    assert_eq!(unique.len(), header.len(), "{header:?}");
+    // Issue 23 renamed the metric column `prestretch` to `prestretch_used`
+    // (an input key's name): with the old name back, every byte is what
+    // it was; as written now the header differs and nothing else.
+    let (header, rows) = rest.split_once('\n').unwrap();
+    let old_header = header.replace("prestretch_used", "prestretch");
     assert_eq!(
-        fnv1a(rest.as_bytes()),
+        fnv1a(format!("{old_header}\n{rows}").as_bytes()),
         0x68bd_278a_2ed7_2f19,
         "study.csv changed: a deliberate solver change must say so and update this checksum"
     );
+    assert_eq!(fnv1a(rest.as_bytes()), 0xbf4f_f5fa_3f6e_470f);
 }
 
 #[test]

@@ -563,3 +563,162 @@ fn the_work_loop_runs_at_n_1024() {
     let o = simulate(&p, false).unwrap();
     assert_eq!(work_loop(&o).work_per_cycle_j.len(), 3);
 }
+
+/// The header of a CSV text: its first line that is not a `#` comment.
+fn csv_header(text: &str) -> Vec<String> {
+    let line = text.lines().find(|l| !l.starts_with('#')).unwrap();
+    line.split(',').map(str::to_string).collect()
+}
+
+fn assert_unique(what: &str, header: &[String]) {
+    let mut seen = std::collections::BTreeSet::new();
+    for name in header {
+        assert!(
+            seen.insert(name),
+            "{what}: column {name:?} twice in {header:?}"
+        );
+    }
+}
+
+/// Issue 23, item 1: a swept key and a metric shared the column `cycles`
+/// (and `prestretch`), so pandas read `cycles.1` and the Python table
+/// kept one of the two. Every protocol's sweep table and run time series
+/// has unique column names, and no metric column is named like an input
+/// key (the Python table holds the fixed keys as columns too).
+#[test]
+fn no_table_of_any_protocol_has_a_duplicate_or_an_input_named_column() {
+    use massmuscle::protocol::MetricKind;
+    let inputs: std::collections::BTreeSet<String> = massmuscle::config::KEYS
+        .iter()
+        .flat_map(|k| [k.name.to_string(), k.python_name()])
+        .collect();
+    for kind in [
+        MetricKind::Shortening,
+        MetricKind::WorkLoop,
+        MetricKind::Isometric,
+        MetricKind::LengthControl,
+    ] {
+        for c in kind.columns() {
+            assert!(
+                !inputs.contains(c.name),
+                "{kind:?}: metric column {:?} is an input key",
+                c.name
+            );
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let table_file = dir.path().join("s.csv");
+    std::fs::write(&table_file, "time_s,strain\n0,0\n0.01,0.02\n").unwrap();
+    let protocols = [
+        "protocol = \"isotonic\"\nt-end = 2e-3\n".to_string(),
+        "protocol = \"prestretch\"\nprestretch = [0.05, 0.1]\n".to_string(),
+        "protocol = \"isometric\"\nt-end = 2e-3\n".to_string(),
+        "protocol = \"sinusoid\"\nfrequency = 50\ncycles = [1, 2]\n".to_string(),
+        "protocol = \"ramp\"\nramp-rate = -1\nt-end = 2e-3\n".to_string(),
+        format!(
+            "protocol = \"strain-table\"\nstrain-file = \"{}\"\n",
+            table_file.display()
+        ),
+    ];
+    let opts = massmuscle::study::SweepOptions {
+        jobs: Some(1),
+        ..Default::default()
+    };
+    for (k, text) in protocols.iter().enumerate() {
+        let text = format!("masses = [4, 5]\n{text}");
+        let spec = massmuscle::study::SweepSpec::parse(&text).unwrap();
+        let out = dir.path().join(format!("sweep{k}"));
+        let report = massmuscle::study::run_sweep(&spec, &text, &out, &opts, &|_, _| {}).unwrap();
+        let header = csv_header(&std::fs::read_to_string(&report.table).unwrap());
+        assert_unique(&text, &header);
+        // And the run folder's time series of the same protocol.
+        let o = simulate(&spec.points[0].plan, true).unwrap();
+        let run = dir.path().join(format!("run{k}"));
+        massmuscle::output::write_run_folder(&run, &o, 0.0).unwrap();
+        for file in ["timeseries.csv", "segments.csv"] {
+            let header = csv_header(&std::fs::read_to_string(run.join(file)).unwrap());
+            assert_unique(file, &header);
+        }
+    }
+}
+
+/// Issue 23, item 2: a table's columns are read by their header's names
+/// (a swapped header drove the run by the wrong signal); an unknown or
+/// missing column is refused naming the file, line and column.
+#[test]
+fn table_columns_are_read_by_name_and_unknown_headers_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let rows = [(0.0, 0.0), (0.01, 1.0), (0.02, 1.0)];
+    let write = |name: &str, header: &str, swapped: bool| {
+        let mut text = format!("# a comment\n{header}\n");
+        for (t, u) in rows {
+            text.push_str(&if swapped {
+                format!("{u},{t}\n")
+            } else {
+                format!("{t},{u}\n")
+            });
+        }
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let run_with = |file: &std::path::Path| {
+        let text = format!(
+            "masses = 4\nexcitation = \"table\"\nexcitation-file = \"{}\"\nt-end = 0.02\n",
+            file.display()
+        );
+        SimulationConfig::from_toml_str(&text).unwrap().resolve()
+    };
+    let plain = run_with(&write("plain.csv", "time_s,excitation", false)).unwrap();
+    let swapped = run_with(&write("swapped.csv", "excitation,time_s", true)).unwrap();
+    assert_eq!(plain.muscle.drive, swapped.muscle.drive);
+    let o = simulate(&swapped, false).unwrap();
+    assert!(o.energetics.is_some());
+    for (name, header, needle) in [
+        ("wrong.csv", "strain,time_s", "column 1"),
+        ("foo.csv", "foo,bar", "column 1"),
+        ("half.csv", "time_s,u", "column 2"),
+        ("three.csv", "time_s,excitation,x", "two columns"),
+    ] {
+        let e = run_with(&write(name, header, false)).unwrap_err();
+        let text = e.to_string();
+        assert_eq!(e.field, "excitation-file");
+        assert!(
+            text.contains(name) && text.contains("line 2") && text.contains(needle),
+            "{text}"
+        );
+    }
+}
+
+/// Issues 16 and 26: the work estimate against measured wall times of a
+/// few runs, within generous factors (no tight timing: the machine may be
+/// loaded). An estimate 20 times too low lets hours-long runs start (the
+/// issue saw 0.8 s estimated for a run past 15 minutes); one 2000 times
+/// too high would refuse ordinary runs.
+#[test]
+fn the_work_estimate_follows_measured_times_within_generous_factors() {
+    use massmuscle::study::limits::estimate_seconds;
+    let cases = [
+        "masses = 16\n".to_string(),
+        "masses = 256\n".to_string(),
+        "masses = 8\nprotocol = \"prestretch\"\n".to_string(),
+        format!("{}masses = 32\n", CYCLIC.replace("masses = 8\n", "")),
+        "masses = 8\nprotocol = \"sinusoid\"\nfrequency = 1000\ncycles = 20\n".to_string(),
+        "masses = 24\nprotocol = \"sinusoid\"\nfrequency = 100\ncycles = 4\n".to_string(),
+    ];
+    for text in cases {
+        let p = plan(&text);
+        let start = std::time::Instant::now();
+        simulate(&p, false).unwrap();
+        let wall = start.elapsed().as_secs_f64();
+        let est = estimate_seconds(&p);
+        assert!(
+            wall <= 20.0 * est + 0.05,
+            "{text}: ran {wall:.3} s, estimated {est:.4} s"
+        );
+        assert!(
+            est <= 2000.0 * wall + 1.0,
+            "{text}: ran {wall:.3} s, estimated {est:.4} s"
+        );
+    }
+}

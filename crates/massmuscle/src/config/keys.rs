@@ -271,7 +271,7 @@ macro_rules! simulation_keys {
 
 /// Pairs of keys of which at most one may be given; a later source (flags
 /// over a file) replaces the earlier one's choice.
-pub const EXCLUSIVE: &[(&str, &str)] = &[("scale", "mass")];
+pub const EXCLUSIVE: &[(&str, &str)] = &[("scale", "mass"), ("cycles", "t-end")];
 
 /// The numeric bounds (inclusive) of the keys whose checks sit beside the
 /// model rather than in [`resolve`](SimulationConfig::resolve)'s
@@ -318,10 +318,29 @@ pub fn within(name: &str, value: f64, (lo, hi): (f64, f64)) -> Result<f64, Confi
     }
 }
 
+/// Refuses a key given twice in two spellings (`t-end` and `t_end`): one
+/// would silently win.
+pub fn one_spelling_each<'a>(
+    names: impl IntoIterator<Item = &'a String>,
+) -> Result<(), ConfigError> {
+    let mut seen: std::collections::BTreeMap<String, &str> = Default::default();
+    for name in names {
+        if let Some(other) = seen.insert(name.replace('_', "-"), name) {
+            return Err(ConfigError::new(
+                name.as_str(),
+                format!("given as both `{other}` and `{name}`"),
+                "each key once (`-` and `_` spell the same key)",
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl SimulationConfig {
     /// A configuration from a table of keys (TOML, a sweep point, Python
     /// keyword arguments); every key is checked against the list.
     pub fn from_table(table: Table) -> Result<Self, ConfigError> {
+        one_spelling_each(table.keys())?;
         let mut config = SimulationConfig::default();
         for (name, value) in table {
             config.set(&name, value)?;
@@ -477,7 +496,7 @@ simulation_keys! {
         name: "duty", kind: KeyKind::Float, unit: "1",
         default: "0.5", range: "0 < duty < 1 (with excitation = bursts)", group: "Excitation",
     },
-    /// CSV of the excitation: a header `time_s,excitation`, then rows; linear between rows, constant outside; relative paths are taken from the config file's folder.
+    /// CSV of the excitation: a header naming the columns `time_s` and `excitation` (read by name, either order), then rows; linear between rows, constant outside; relative paths are taken from the config file's (or sweep spec's) folder.
     excitation_file: String {
         name: "excitation-file", kind: KeyKind::Path, unit: "-",
         default: "none (required with table)", range: "a readable CSV file of `time_s,excitation` rows, times strictly increasing, excitation in [0, 1] (with excitation = table)", group: "Excitation",
@@ -554,7 +573,7 @@ simulation_keys! {
         name: "phase", kind: KeyKind::Float, unit: "rad",
         default: "0", range: "-1000 <= phase <= 1000 rad (with protocol = sinusoid)", group: "Length control",
     },
-    /// Cycles to run (the run lasts cycles / frequency unless t-end is given).
+    /// Cycles to run (the run lasts cycles / frequency; not with t-end, which sets the length itself).
     cycles: usize {
         name: "cycles", kind: KeyKind::Integer, unit: "1",
         default: "3", range: "1 <= cycles <= 10000 (with protocol = sinusoid)", group: "Length control",
@@ -569,7 +588,7 @@ simulation_keys! {
         name: "ramp-start", kind: KeyKind::Float, unit: "s",
         default: "0", range: "ramp-start >= 0 s (with protocol = ramp)", group: "Length control",
     },
-    /// CSV of the driven point's strain: a header `time_s,strain`, then rows from t = 0; linear between rows, held after the last; relative paths are taken from the config file's folder.
+    /// CSV of the driven point's strain: a header naming the columns `time_s` and `strain` (read by name, either order), then rows from t = 0; linear between rows, held after the last; relative paths are taken from the config file's (or sweep spec's) folder.
     strain_file: String {
         name: "strain-file", kind: KeyKind::Path, unit: "-",
         default: "none (required with strain-table)", range: "a readable CSV file of `time_s,strain` rows, the first at t = 0, times strictly increasing, strains in [-0.5, 1] (with protocol = strain-table)", group: "Length control",

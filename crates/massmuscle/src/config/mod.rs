@@ -291,6 +291,13 @@ pub struct SimulationPlan {
     pub strain_file: Option<String>,
 }
 
+/// `path` made absolute against the working folder (a plan, and the
+/// `config.toml` written from it, name the file that was read wherever
+/// they are used next).
+fn absolute_path(path: &str) -> String {
+    std::path::absolute(path).map_or_else(|_| path.to_string(), |p| p.display().to_string())
+}
+
 /// Reads a user's input file: a regular file of at most
 /// [`MAX_INPUT_BYTES`], as UTF-8. `key` names the setting that gave it.
 pub fn read_input_file(path: &Path, key: &str) -> Result<String, ConfigError> {
@@ -338,6 +345,9 @@ fn read_time_table(
     let text = read_input_file(path, key)?;
     let (mut t, mut u) = (vec![], vec![]);
     let mut seen_line = false;
+    // Which field holds the value (the time is the other): from the header
+    // when there is one, by name, in either order.
+    let mut value_field = 1;
     let rows = format!("rows of two numbers `time_s,{column}`");
     for (k, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -356,11 +366,26 @@ fn read_time_table(
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
         let parsed: Option<Vec<f64>> = fields.iter().map(|f| f.parse::<f64>().ok()).collect();
         match parsed {
-            // Only the first non-comment line may be a header.
-            None if first => continue,
+            // Only the first non-comment line may be a header, and it names
+            // the two columns.
+            None if first => {
+                value_field = header_columns(&fields, column).map_err(|why| {
+                    ConfigError::new(
+                        key,
+                        format!("{}: line {}, column {}: {line:?}", path.display(), k + 1, why.0),
+                        format!("a header naming the columns `time_s` and `{column}` (in either order), {}", why.1),
+                    )
+                })?;
+                continue;
+            }
             None => return Err(fail(&rows)),
             Some(v) if v.len() != 2 => return Err(fail(&rows)),
             Some(v) => {
+                let v = if value_field == 1 {
+                    v
+                } else {
+                    vec![v[1], v[0]]
+                };
                 if !v[0].is_finite() || t.last().is_some_and(|&last| v[0] <= last) {
                     return Err(fail("times that are finite and strictly increasing"));
                 }
@@ -380,6 +405,27 @@ fn read_time_table(
         ));
     }
     Ok((t, u))
+}
+
+/// The field of `column` in a table's header `fields` (the other is
+/// `time_s`), or the 1-based column that is wrong and why.
+fn header_columns(fields: &[&str], column: &str) -> Result<usize, (usize, String)> {
+    if fields.len() != 2 {
+        return Err((
+            fields.len().min(3),
+            format!("two columns (this header has {})", fields.len()),
+        ));
+    }
+    let name = |f: &str| f.trim_matches('"').to_string();
+    match (name(fields[0]).as_str(), name(fields[1]).as_str()) {
+        ("time_s", c) if c == column => Ok(1),
+        (c, "time_s") if c == column => Ok(0),
+        (a, b) => {
+            let bad = if a == "time_s" || a == column { 2 } else { 1 };
+            let got = if bad == 1 { a } else { b };
+            Err((bad, format!("not {got:?}")))
+        }
+    }
 }
 
 /// Reads an excitation table: `time_s,excitation` rows, values in [0, 1].
@@ -437,6 +483,7 @@ impl SimulationConfig {
                 "TOML with the keys listed by `massmuscle keys`",
             )
         })?;
+        keys::one_spelling_each(table.keys())?;
         let mut config = SimulationConfig::default();
         for (name, value) in table {
             config.set(&name, value).map_err(|mut e| {
@@ -714,7 +761,11 @@ impl SimulationConfig {
                 if !(1..=10_000).contains(&n) {
                     return Err(range_error("cycles", n));
                 }
-                cycles = Some(n);
+                // With t-end: the whole cycles in it.
+                cycles = Some(match self.t_end {
+                    Some(t) if t.is_finite() => (t * frequency * (1.0 + 1e-12)).floor() as usize,
+                    _ => n,
+                });
                 let path = StrainPath::Sinusoid {
                     offset,
                     amplitude,
@@ -746,7 +797,7 @@ impl SimulationConfig {
                     .strain_file
                     .as_ref()
                     .ok_or_else(|| required("strain-file"))?;
-                file = Some(given.clone());
+                file = Some(absolute_path(given));
                 let path = read_strain_table(Path::new(given))?;
                 let StrainPath::Table { t, .. } = &path else {
                     unreachable!("a table")
@@ -756,10 +807,48 @@ impl SimulationConfig {
             }
             P::Isotonic | P::Prestretch => unreachable!("not length-controlled"),
         };
+        if let (Some(n), Some(t)) = (self.cycles, self.t_end) {
+            // One of the two would be ignored (t-end wins): a sweep over
+            // cycles would give the same run at every point.
+            return Err(ConfigError::new(
+                "cycles",
+                format!("{n} given with t-end = {t}"),
+                "either cycles (the run lasts cycles / frequency) or t-end, not both",
+            ));
+        }
+        if let (Some(end), None) = (implied_end, self.t_end) {
+            // The implied end is bounded like an explicit t-end.
+            if !(end <= keys::bounds::TIME) {
+                let (key, what) = match protocol {
+                    P::Sinusoid => ("cycles", "cycles / frequency"),
+                    _ => ("strain-file", "the last row's time"),
+                };
+                return Err(ConfigError::new(
+                    key,
+                    format!("a run to t = {end:e} s ({what})"),
+                    format!(
+                        "a run of at most {:e} s, as for t-end (fewer cycles, a higher frequency, or a t-end)",
+                        keys::bounds::TIME
+                    ),
+                ));
+            }
+        }
         let t_end = self
             .t_end
             .or(implied_end)
             .ok_or_else(|| required("t-end"))?;
+        if let StrainPath::Sinusoid { frequency, .. } = &path {
+            if t_end * frequency < 1.0 - 1e-12 {
+                return Err(ConfigError::new(
+                    "t-end",
+                    t_end,
+                    format!(
+                        "at least one whole cycle, 1 / frequency = {:e} s (the work-loop metrics are per whole cycle)",
+                        1.0 / frequency
+                    ),
+                ));
+            }
+        }
         if let StrainPath::Ramp {
             offset,
             rate,
@@ -1031,7 +1120,7 @@ impl SimulationConfig {
                     .excitation_file
                     .as_ref()
                     .ok_or_else(|| range_error("excitation-file", "(missing)"))?;
-                file = Some(path.clone());
+                file = Some(absolute_path(path));
                 read_excitation_table(Path::new(path))?
             }
         };
@@ -1146,7 +1235,12 @@ impl SimulationPlan {
                     c.strain_offset = Some(*offset);
                     (c.strain_amplitude, c.frequency, c.phase) =
                         (Some(*amplitude), Some(*frequency), Some(*phase));
-                    c.cycles = lc.cycles;
+                    // One of cycles and t-end (both are refused): cycles
+                    // when they give this end.
+                    let implied = lc.cycles.map(|n| n as f64 / frequency);
+                    if implied.is_some() && implied == self.stop.t_end {
+                        (c.cycles, c.t_end) = (lc.cycles, None);
+                    }
                 }
                 StrainPath::Ramp {
                     offset,

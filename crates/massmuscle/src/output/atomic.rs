@@ -9,14 +9,49 @@
 use crate::error::{ConfigError, Error};
 use std::path::{Path, PathBuf};
 
-/// The files of a run folder.
+/// The files of a run folder (every file `simulate --out` may write).
 pub const RUN_FILES: &[&str] = &[
     "summary.json",
     "config.toml",
     "timeseries.csv",
     "segments.csv",
     "timeseries.sto",
+    "work_loops.svg",
+    "work_loops.png",
 ];
+
+/// The files of a `force-velocity --out` folder.
+pub const FORCE_VELOCITY_FILES: &[&str] = &[
+    "force_velocity.csv",
+    "force_velocity.json",
+    "force_velocity.svg",
+    "force_velocity.png",
+];
+
+/// A kind of output folder: the files it may hold and the one that marks
+/// it as massmuscle's.
+#[derive(Debug, Clone, Copy)]
+pub struct FolderKind {
+    /// Every file a run of this kind writes.
+    pub files: &'static [&'static str],
+    /// Whether the folder's files are massmuscle's (a marker file's content).
+    pub is_ours: fn(&Path) -> bool,
+}
+
+/// `simulate --out`.
+pub const RUN_FOLDER: FolderKind = FolderKind {
+    files: RUN_FILES,
+    is_ours: |dir| is_summary(&dir.join("summary.json")),
+};
+
+/// `force-velocity --out`.
+pub const FORCE_VELOCITY_FOLDER: FolderKind = FolderKind {
+    files: FORCE_VELOCITY_FILES,
+    is_ours: |dir| {
+        crate::config::read_input_file(&dir.join("force_velocity.csv"), "out")
+            .is_ok_and(|t| t.starts_with("# massmuscle "))
+    },
+};
 
 /// What is at the target of `--out`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,6 +70,27 @@ fn out_error(dir: &Path, allowed: &str) -> Error {
 
 /// Checks `dir` before the run (so a refusal costs no simulation).
 pub fn check_target(dir: &Path, force: bool) -> Result<Target, Error> {
+    check_folder(dir, RUN_FOLDER, force)
+}
+
+/// `dir` itself, or the folder a symbolic link `dir` points to: the
+/// output goes into the link's target and the link stays (documented in
+/// docs/edges.md).
+pub fn resolve_link(dir: &Path) -> Result<PathBuf, Error> {
+    match std::fs::symlink_metadata(dir) {
+        Ok(m) if m.file_type().is_symlink() => std::fs::canonicalize(dir).map_err(|e| {
+            out_error(
+                dir,
+                &format!("a folder, or a link to one (this link's target: {e})"),
+            )
+        }),
+        _ => Ok(dir.to_path_buf()),
+    }
+}
+
+/// [`check_target`] for an output folder of kind `kind`.
+pub fn check_folder(dir: &Path, kind: FolderKind, force: bool) -> Result<Target, Error> {
+    let dir = &resolve_link(dir)?;
     if dir.file_name().is_none() {
         return Err(out_error(dir, "a folder path that ends in a name"));
     }
@@ -52,8 +108,7 @@ pub fn check_target(dir: &Path, force: bool) -> Result<Target, Error> {
     if names.is_empty() {
         return Ok(Target::Empty);
     }
-    let ours = names.iter().all(|n| RUN_FILES.contains(&n.as_str()))
-        && is_summary(&dir.join("summary.json"));
+    let ours = names.iter().all(|n| kind.files.contains(&n.as_str())) && (kind.is_ours)(dir);
     match (ours, force) {
         (true, _) => Ok(Target::RunFolder),
         (false, true) => Ok(Target::Foreign),
@@ -141,8 +196,27 @@ pub fn write_run_folder_atomic(
     outcome: &crate::protocol::Outcome,
     wall_seconds: f64,
 ) -> Result<(), Error> {
+    write_folder_atomic(dir, target, RUN_FOLDER, &|d| {
+        super::write_run_folder(d, outcome, wall_seconds)
+    })
+}
+
+/// Writes an output folder of kind `kind` at `dir` (checked by
+/// [`check_folder`]) with `write`, all or nothing as a run folder is.
+pub fn write_folder_atomic(
+    dir: &Path,
+    target: Target,
+    kind: FolderKind,
+    write: &dyn Fn(&Path) -> Result<(), Error>,
+) -> Result<(), Error> {
+    let dir = &resolve_link(dir)?;
     if target == Target::Foreign {
-        return super::write_run_folder(dir, outcome, wall_seconds);
+        // The files of an earlier run that this one does not write must
+        // not pass for this run's.
+        for name in kind.files {
+            let _ = std::fs::remove_file(dir.join(name));
+        }
+        return write(dir);
     }
     clean_stale(dir);
     let base = parent(dir);
@@ -155,8 +229,7 @@ pub fn write_run_folder_atomic(
         temp_prefix(dir),
         std::process::id()
     ));
-    let result =
-        super::write_run_folder(&tmp, outcome, wall_seconds).and_then(|()| put_in_place(&tmp, dir));
+    let result = write(&tmp).and_then(|()| put_in_place(&tmp, dir));
     // After a swap `tmp` holds the old run; after a failure, the partial new one.
     let _ = std::fs::remove_dir_all(&tmp);
     result

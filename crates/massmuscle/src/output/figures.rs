@@ -56,19 +56,40 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
 macro_rules! render_both {
     ($stem:expr, $size:expr, |$root:ident| $draw:expr) => {{
         register_font();
-        let svg = $stem.with_extension("svg");
-        {
-            let $root = SVGBackend::new(&svg, $size).into_drawing_area();
-            $root.fill(&WHITE).map_err(err)?;
-            $draw?;
-            $root.present().map_err(err)?;
-        }
-        let png = $stem.with_extension("png");
-        let $root = BitMapBackend::new(&png, $size).into_drawing_area();
-        $root.fill(&WHITE).map_err(err)?;
-        $draw?;
-        $root.present().map_err(err)
+        let stem: std::path::PathBuf = $stem;
+        // Each file is drawn under a temporary name (same extension: the
+        // PNG encoder goes by it) and renamed when complete, so a full disk
+        // leaves no truncated figure; a failed write is an I/O error (3).
+        let draw_to = |ext: &str| -> Result<(), Error> {
+            let path = stem.with_extension(ext);
+            let tmp = stem.with_extension(format!("tmp.{ext}"));
+            let drawn = (|| -> Result<(), Error> {
+                if ext == "svg" {
+                    let $root = SVGBackend::new(&tmp, $size).into_drawing_area();
+                    $root.fill(&WHITE).map_err(err)?;
+                    $draw?;
+                    $root.present().map_err(|e| written(&path, e))
+                } else {
+                    let $root = BitMapBackend::new(&tmp, $size).into_drawing_area();
+                    $root.fill(&WHITE).map_err(err)?;
+                    $draw?;
+                    $root.present().map_err(|e| written(&path, e))
+                }
+            })()
+            .and_then(|()| std::fs::rename(&tmp, &path).map_err(|e| Error::io(&path, e)));
+            if drawn.is_err() {
+                let _ = std::fs::remove_file(&tmp);
+            }
+            drawn
+        };
+        draw_to("svg")?;
+        draw_to("png")
     }};
+}
+
+/// A figure file that could not be written.
+fn written(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::io(path, std::io::Error::other(e.to_string()))
 }
 
 /// The series of one Figure S1 panel: per moving mass, `(t, value)` points.

@@ -53,6 +53,10 @@ fn units(outcome: &Outcome) -> Value {
     for c in outcome.metrics.kind().columns() {
         u.insert(c.name.into(), c.unit.into());
     }
+    if let crate::protocol::Metrics::Shortening(_) = outcome.metrics {
+        // The summary's own field for the table's `prestretch_used`.
+        u.insert("prestretch".into(), "strain".into());
+    }
     u.insert("t_final".into(), "s".into());
     u.insert("energy".into(), "J".into());
     Value::Object(u)

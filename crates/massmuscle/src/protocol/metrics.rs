@@ -191,7 +191,10 @@ impl MetricKind {
     pub fn columns(self) -> Vec<Column> {
         let own: &[Column] = match self {
             MetricKind::Shortening => &[
-                col("prestretch", "strain"),
+                // `_used`: the strain the run started from (the input key
+                // `prestretch` may say "auto"); a table never has two
+                // columns of one name.
+                col("prestretch_used", "strain"),
                 col("max_strain_rate", "1/s"),
                 col("max_strain_rate_ratio", "1"),
                 col("t_peak", "s"),
@@ -199,7 +202,8 @@ impl MetricKind {
             ],
             // A sweep table holds the last cycle: the one a work-loop study reports.
             MetricKind::WorkLoop => &[
-                col("cycles", "1"),
+                // `_run`: whole cycles run (t-end can set it), not the input key.
+                col("cycles_run", "1"),
                 col("work_last_cycle_j", "J"),
                 col("mass_specific_work_last_cycle_j_per_kg", "J/kg"),
                 col("mean_power_last_cycle_w", "W"),

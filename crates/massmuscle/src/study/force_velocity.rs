@@ -155,6 +155,17 @@ pub fn force_velocity_curve(
             return Err(ConfigError::new("loads", load, "loads in (0, 1) F0").into());
         }
     }
+    // A repeated load is one point of the curve counted twice in the fit.
+    if let Some(w) = loads
+        .iter()
+        .enumerate()
+        .find_map(|(i, a)| loads[..i].contains(a).then_some(*a))
+    {
+        return Err(
+            ConfigError::new("loads", w, "distinct loads (this one is given twice)").into(),
+        );
+    }
+    let jobs = crate::study::limits::jobs(jobs)?;
     // The caller's cancel flag reaches the worker threads.
     let control = crate::protocol::RunControl {
         cancel: crate::protocol::control::current_cancel(),
@@ -175,7 +186,7 @@ pub fn force_velocity_curve(
         })
     };
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.unwrap_or(0))
+        .num_threads(jobs)
         .build()
         .map_err(|e| Error::Other(format!("cannot start worker threads: {e}")))?;
     let points: Vec<CurvePoint> = pool.install(|| {

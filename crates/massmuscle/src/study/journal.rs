@@ -52,6 +52,27 @@ pub fn header(path: &Path) -> Result<(Option<String>, bool), Error> {
     Ok((hash, size > read as u64))
 }
 
+/// A record's journal line: the result and the hash of the spec it is a
+/// point of, so a line copied from another spec's journal (same swept
+/// keys, another fixed key) is told apart.
+pub fn record_line(r: &PointResult, hash: &str) -> String {
+    let mut v = serde_json::to_value(r).expect("JSON of plain values");
+    if let serde_json::Value::Object(map) = &mut v {
+        map.insert("spec_hash".into(), hash.into());
+    }
+    v.to_string() + "\n"
+}
+
+/// The spec hash a record line carries (lines written before records
+/// carried it have none).
+pub fn record_hash(line: &str) -> Option<String> {
+    serde_json::from_str::<serde_json::Value>(line)
+        .ok()?
+        .get("spec_hash")?
+        .as_str()
+        .map(str::to_string)
+}
+
 fn header_line(hash: &str) -> String {
     serde_json::json!({ HEADER_KEY: 1, "spec_hash": hash }).to_string() + "\n"
 }
@@ -81,6 +102,7 @@ pub fn load(path: &Path, spec: &SweepSpec) -> Result<Journal, Error> {
         Err(e) => return Err(Error::io(path, e)),
     };
     let name = path.display();
+    let own_hash = super::shard::spec_hash(spec);
     let mut first_seen = vec![0usize; spec.points.len()];
     let mut reader = std::io::BufReader::new(file);
     let mut bytes = Vec::new();
@@ -121,6 +143,12 @@ pub fn load(path: &Path, spec: &SweepSpec) -> Result<Journal, Error> {
                         .and_then(|h| h.as_str())
                         .map(str::to_string)
                 });
+            continue;
+        }
+        if let Some(h) = record_hash(text).filter(|h| *h != own_hash) {
+            journal.notes.push(format!(
+                "{name} line {number}: a result of another spec ({h}, this one is {own_hash}); skipped"
+            ));
             continue;
         }
         let record = match serde_json::from_str::<PointResult>(text) {
@@ -189,8 +217,7 @@ pub fn open_for_append(path: &Path, hash: &str) -> Result<std::fs::File, Error> 
 pub fn compact(path: &Path, hash: &str, results: &[PointResult]) -> Result<(), Error> {
     let mut text = header_line(hash);
     for r in results {
-        text.push_str(&serde_json::to_string(r).map_err(|e| Error::Other(e.to_string()))?);
-        text.push('\n');
+        text.push_str(&record_line(r, hash));
     }
     write_atomic(path, text.as_bytes())
 }

@@ -42,12 +42,19 @@ pub fn jobs(requested: Option<usize>) -> Result<usize, ConfigError> {
 }
 
 /// A deliberately generous estimate of the wall time of one simulation on
-/// one core, s. Measured on this model (see the README's performance
-/// section): about 150 to 300 accepted steps at the default tolerances,
-/// slowly more at tighter ones (about rtol^-0.1), a few dozen more after
-/// each excitation breakpoint (the integrator restarts there), and per
-/// step about 2e-5 s plus 2e-6 s per mass; an automatic prestretch runs
-/// about ten contractions.
+/// one core, s. From step counts measured on this model (`simulate
+/// --json`, `solver.steps`; docs/edges.md): a free contraction takes 100
+/// to 300 accepted steps whatever N and rtol; a few dozen more follow
+/// each excitation breakpoint (the integrator restarts there); a work
+/// loop takes about 400 steps per cycle at high frequency (38,610 for 100
+/// cycles at 1e4 Hz, N = 8); with an excitation that leaves the chain
+/// passive, the length-controlled protocols need steps growing as N^0.8
+/// (the work loop: 1,584 steps at N = 8, 13,855 at 128, 83,398 at 1024).
+/// A step costs about 2e-5 s plus 1e-5 s per mass (measured 1.3e-5 at
+/// N = 1024 on a loaded machine), ten times that per mass beyond 4096
+/// masses (N = 100,000 at rtol 1e-13: 3 steps in 42 s); an automatic
+/// prestretch runs about ten contractions. Tighter rtol is kept as a mild
+/// factor (rtol^-0.1).
 pub fn estimate_seconds(plan: &SimulationPlan) -> f64 {
     let n = plan.muscle.masses as f64;
     let span = plan.stop.t_end.unwrap_or(plan.stop.time_limit);
@@ -59,15 +66,42 @@ pub fn estimate_seconds(plan: &SimulationPlan) -> f64 {
         }) => 2.0 * frequency * (off.unwrap_or(span).min(span) - on).max(0.0) + 2.0,
         Some(Excitation::Table { t, .. }) => t.len() as f64,
     };
-    let steps = 300.0 * (1e-8 / plan.solver.rtol).powf(0.1) + 40.0 * breakpoints;
+    let (cycles, table_rows) = match &plan.length_control {
+        Some(lc) => (
+            lc.cycles.unwrap_or(0) as f64,
+            match &lc.path {
+                crate::model::ends::StrainPath::Table { t, .. } => t.len() as f64,
+                _ => 0.0,
+            },
+        ),
+        None => (0.0, 0.0),
+    };
+    let growth = (n / 8.0).max(1.0).powf(0.8);
+    let mut steps = 300.0 * (1e-8 / plan.solver.rtol).powf(0.1) + 40.0 * (breakpoints + table_rows);
+    if plan.length_control.is_some() && plan.muscle.drive.is_some() {
+        steps *= growth;
+    }
+    // Cycles: their steps grow with N too (100 Hz: 4,717 at N = 8, 24,428 at 64).
+    steps += 400.0 * cycles * growth;
     let steps = steps.min(plan.solver.max_steps as f64);
-    let per_step = 2e-5 + 2e-6 * n;
+    let per_mass = if n > 4096.0 { 1e-4 } else { 1e-5 };
+    let per_step = 2e-5 + per_mass * n;
     let contractions = match (plan.protocol, plan.prestretch) {
         (ProtocolKind::Prestretch, None) => 10.0,
         _ => 1.0,
     };
     let energy = if plan.energy { 1.3 } else { 1.0 };
     steps * per_step * contractions * energy
+}
+
+/// The estimated work of the points of `spec` for which `selected`
+/// holds, s on one core.
+pub fn points_estimate(spec: &super::SweepSpec, selected: &dyn Fn(usize) -> bool) -> f64 {
+    spec.points
+        .iter()
+        .filter(|p| selected(p.index))
+        .map(|p| estimate_seconds(&p.plan))
+        .sum()
 }
 
 /// Refuses `seconds` of estimated work beyond [`WORK_LIMIT_SECONDS`]
@@ -102,6 +136,36 @@ mod tests {
             assert_eq!(e.field, "jobs");
             assert!(e.to_string().contains(&max_jobs().to_string()), "{e}");
         }
+    }
+
+    /// Issue 23, items 16 and 26: runs that took hours passed the estimate.
+    #[test]
+    fn the_estimate_refuses_the_runs_that_took_hours() {
+        let hours = |c: SimulationConfig| {
+            let plan = c.resolve().unwrap();
+            check_work(estimate_seconds(&plan), false, "this simulation").is_err()
+        };
+        // 100,000 masses at rtol 1e-13 (one point: more than an hour).
+        assert!(hours(SimulationConfig {
+            masses: Some(100_000),
+            rtol: Some(1e-13),
+            ..Default::default()
+        }));
+        // 100 cycles at 1e4 Hz, N = 1000 (ran past 15 minutes; estimated 0.8 s).
+        assert!(hours(SimulationConfig {
+            masses: Some(1000),
+            protocol: Some(ProtocolKind::Sinusoid),
+            frequency: Some(1e4),
+            cycles: Some(100),
+            ..Default::default()
+        }));
+        // The examples pass.
+        assert!(!hours(SimulationConfig {
+            masses: Some(8),
+            protocol: Some(ProtocolKind::Sinusoid),
+            frequency: Some(2.0),
+            ..Default::default()
+        }));
     }
 
     #[test]

@@ -117,13 +117,18 @@ fn read_manifest(folder: &Path) -> Result<ShardManifest, String> {
         .map_err(|e| format!("{}: not a shard manifest ({e})", path.display()))
 }
 
+/// A shard journal's records with their line numbers and the spec hash
+/// each carries, and its header's spec hash.
+type JournalRecords = (Option<String>, Vec<(usize, PointResult, Option<String>)>);
+
 /// The well-formed records of a journal with their line numbers; reading
 /// stops at the first torn or malformed line, as a resumed run would.
-fn read_journal(folder: &Path) -> Result<Vec<(usize, PointResult)>, Error> {
+fn read_journal(folder: &Path) -> Result<JournalRecords, Error> {
     let path = folder.join(JOURNAL);
     let Ok(file) = std::fs::File::open(&path) else {
-        return Ok(vec![]);
+        return Ok((None, vec![]));
     };
+    let mut header = None;
     let mut out = vec![];
     let mut reader = std::io::BufReader::new(file);
     let mut line = String::new();
@@ -136,14 +141,17 @@ fn read_journal(folder: &Path) -> Result<Vec<(usize, PointResult)>, Error> {
             break;
         }
         if number == 1 && super::journal::is_header(line.trim_end()) {
+            header = serde_json::from_str::<serde_json::Value>(&line)
+                .ok()
+                .and_then(|v| v.get("spec_hash")?.as_str().map(str::to_string));
             continue;
         }
         match serde_json::from_str::<PointResult>(&line) {
-            Ok(r) => out.push((number, r)),
+            Ok(r) => out.push((number, r, super::journal::record_hash(&line))),
             Err(_) => break,
         }
     }
-    Ok(out)
+    Ok((header, out))
 }
 
 /// The command that runs (or resumes) `shard` into `out`.
@@ -311,8 +319,26 @@ pub fn merge_shards(dirs: &[PathBuf], out: Option<&Path>) -> Result<MergeReport,
         };
         folder_of_shard.entry(shard.index).or_insert(fi);
         let journal = f.join(JOURNAL);
-        for (line, r) in read_journal(f)? {
+        let (header, records) = read_journal(f)?;
+        // The journal must be the one its manifest names: a journal (or a
+        // line) copied from another spec's shard is not this spec's.
+        if let Some(h) = header.filter(|h| *h != m.spec_hash) {
+            problems.push(format!(
+                "{}: a journal of another spec ({h}; its {SHARD_MANIFEST} names {})",
+                journal.display(),
+                m.spec_hash
+            ));
+            continue;
+        }
+        for (line, r, hash) in records {
             let at = format!("{} line {line}", journal.display());
+            if let Some(h) = hash.filter(|h| *h != m.spec_hash) {
+                problems.push(format!(
+                    "{at}: a result of another spec ({h}; the shard's is {})",
+                    m.spec_hash
+                ));
+                continue;
+            }
             if r.index >= total {
                 problems.push(format!(
                     "{at}: point {} is not in the spec ({total} points)",
@@ -403,11 +429,17 @@ pub fn merge_shards(dirs: &[PathBuf], out: Option<&Path>) -> Result<MergeReport,
         rerun_shards.push(index.to_string());
     }
     if !rerun_shards.is_empty() && out.join(SWEEP_SBATCH).is_file() {
+        let merge_script = out.join(super::slurm::MERGE_SBATCH);
+        // A merge job queued with afterok on the array never starts once a
+        // task failed or was cancelled: it must go, and a new one follow
+        // the rerun.
         rerun.push(format!(
-            "or on Slurm: sbatch --array={} {}, then when it has finished: massmuscle merge {}",
+            "or on Slurm: first cancel the merge job still queued after the array (squeue shows it \
+             PENDING with reason DependencyNeverSatisfied: it can never start): scancel <its job id>; then \
+             jid=$(sbatch --parsable --array={} {}) && sbatch --dependency=afterok:${{jid%%;*}} {}",
             rerun_shards.join(","),
             shell_quote(&out.join(SWEEP_SBATCH).display().to_string()),
-            shell_quote(&out.display().to_string())
+            shell_quote(&merge_script.display().to_string())
         ));
     }
     if !problems.is_empty() {

@@ -241,6 +241,9 @@ pub(crate) fn prepare_folder(
             ConfigError::new("out", dir.display(), "a folder (this path is a file)").into(),
         );
     }
+    if !force {
+        refuse_other_files(dir)?;
+    }
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let lock = FolderLock::acquire(dir)?;
     let spec_copy = dir.join(SPEC_COPY);
@@ -281,6 +284,37 @@ pub(crate) fn prepare_folder(
         write_atomic(&spec_copy, spec_text.as_bytes())?;
     }
     Ok(lock)
+}
+
+/// The rule of every `--out` (as `simulate`'s, see
+/// [`crate::output::atomic::check_target`]): a new or empty folder, or one
+/// of massmuscle's, which for a sweep is one that holds a spec copy, a
+/// journal, shard folders or a lock; a folder of other files only with
+/// `--force` (then the sweep's files are written beside them).
+fn refuse_other_files(dir: &Path) -> Result<(), Error> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    let names: Vec<String> = entries
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    let ours = [
+        SPEC_COPY,
+        JOURNAL,
+        super::shard::SHARDS_DIR,
+        super::lock::LOCK_FILE,
+    ];
+    if names.is_empty() || names.iter().any(|n| ours.contains(&n.as_str())) {
+        return Ok(());
+    }
+    Err(ConfigError::new(
+        "out",
+        dir.display(),
+        "a new or empty folder, or a sweep folder of massmuscle (this one holds other files; \
+         --force writes the sweep's files into it and leaves the others)",
+    )
+    .into())
 }
 
 /// What [`run_journal`] did.
@@ -352,7 +386,7 @@ pub(crate) fn run_journal(
             if cancelled() && result.status == Status::Failed {
                 return;
             }
-            let line = serde_json::to_string(&result).expect("JSON of plain values") + "\n";
+            let line = journal::record_line(&result, &hash);
             let mut guard = journal.lock().unwrap_or_else(|p| p.into_inner());
             let (file, count, fresh, failure) = &mut *guard;
             if failure.is_none() {
@@ -461,7 +495,7 @@ pub fn results_csv(spec: &SweepSpec, results: &[PointResult]) -> String {
         // The study's table: this line stays as it always was.
         out.push_str(
             "max_strain_rate 1/s; max_strain_rate_ratio 1 (max_strain_rate / epsdot0); \
-             t_peak s; length_at_peak L/L0; prestretch strain; simulation I = isotonic from L0, II = prestretched; ",
+             t_peak s; length_at_peak L/L0; prestretch_used strain; simulation I = isotonic from L0, II = prestretched; ",
         );
     }
     for kind in kinds.iter().filter(|k| **k != MetricKind::Shortening) {

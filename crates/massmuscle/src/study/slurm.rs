@@ -225,6 +225,11 @@ pub fn write_slurm_scripts(
         .map(|d| d.join(dir))
         .unwrap_or_else(|_| dir.to_path_buf());
     sbatch_path("out", &given)?;
+    if dir.exists() && !dir.is_dir() {
+        return Err(
+            ConfigError::new("out", dir.display(), "a folder (this path is a file)").into(),
+        );
+    }
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let dir = std::fs::canonicalize(dir).map_err(|e| Error::io(dir, e))?;
     let dir_text = sbatch_path("out", &dir)?;

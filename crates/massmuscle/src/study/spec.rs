@@ -3,6 +3,7 @@
 
 use crate::config::{SimulationConfig, SimulationPlan};
 use crate::error::ConfigError;
+use std::path::Path;
 use toml::{Table, Value};
 
 /// One point of a sweep: its index in spec order, the values of the swept
@@ -27,6 +28,9 @@ pub struct SweepSpec {
     /// Every point, in order.
     pub points: Vec<SweepPoint>,
 }
+
+/// The most points a sweep may have.
+pub const MAX_POINTS: usize = 1_000_000;
 
 /// Whether `key` takes a per-segment profile (a list is then one value,
 /// so a sweep over profiles lists lists: `[[1, 0.5, 0.2], [1, 1, 1]]`).
@@ -112,6 +116,7 @@ impl SweepSpec {
 
     /// Validates a spec given as a table (from TOML, or from Python).
     pub fn from_table(table: Table) -> Result<Self, ConfigError> {
+        crate::config::keys::one_spelling_each(table.keys())?;
         let mut swept = vec![];
         let mut fixed = Table::new();
         for (key, value) in table {
@@ -135,14 +140,29 @@ impl SweepSpec {
                 }
             }
         }
-        let total: usize = swept.iter().map(|(_, v)| v.len()).product();
-        if total > 1_000_000 {
+        // Counted with checked arithmetic: 65535^4 points wrapped to 0.
+        let total = swept
+            .iter()
+            .try_fold(1usize, |n, (_, v)| n.checked_mul(v.len()))
+            .filter(|&n| n <= MAX_POINTS);
+        let Some(total) = total else {
+            let sizes: Vec<String> = swept
+                .iter()
+                .map(|(k, v)| format!("{k} ({})", v.len()))
+                .collect();
             return Err(spec_error(
-                "spec",
-                total,
+                &swept
+                    .iter()
+                    .map(|(k, _)| k.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                format!(
+                    "{} values: more than {MAX_POINTS} points",
+                    sizes.join(" x ")
+                ),
                 "at most 1000000 points (every point is resolved before any runs)",
             ));
-        }
+        };
         let mut points = Vec::with_capacity(total);
         for index in 0..total {
             // Mixed radix, last key fastest.
@@ -172,6 +192,7 @@ impl SweepSpec {
                 plan,
             });
         }
+        no_sweep_without_effect(&swept, &points)?;
         Ok(Self {
             swept,
             fixed,
@@ -180,7 +201,9 @@ impl SweepSpec {
     }
 
     /// A canonical text of the spec: two specs with the same points have
-    /// the same canonical text (used to refuse mixing results).
+    /// the same canonical text (used to refuse mixing results). The
+    /// content of every input file (excitation and strain tables) is part
+    /// of it: an edited table makes another spec.
     pub fn canonical(&self) -> String {
         let mut t = Table::new();
         for (k, v) in &self.swept {
@@ -189,8 +212,109 @@ impl SweepSpec {
         for (k, v) in &self.fixed {
             t.insert(format!("fixed.{k}"), v.clone());
         }
+        let mut files = std::collections::BTreeSet::new();
+        for p in &self.points {
+            files.extend(p.plan.excitation_file.iter().chain(&p.plan.strain_file));
+        }
+        for f in files {
+            let hash =
+                std::fs::read(f).map_or_else(|e| format!("unreadable ({e})"), |b| fnv1a64(&b));
+            t.insert(format!("input-file.{f}"), Value::String(hash));
+        }
         toml::to_string(&t).unwrap_or_default()
     }
+
+    /// Parses a spec read from the file `path`: relative `excitation-file`
+    /// and `strain-file` values are taken from the spec's folder (not the
+    /// working folder, which differs between the shards of a cluster run).
+    /// Returns the spec and its text, rewritten with absolute paths if any
+    /// was relative (that text is the one to copy and hash).
+    pub fn parse_file(text: &str, path: &Path) -> Result<(Self, String), ConfigError> {
+        let mut table: Table = text.parse().map_err(|e: toml::de::Error| {
+            spec_error(
+                "spec",
+                e.to_string().trim().replace('\n', " | "),
+                "a TOML table of simulation keys",
+            )
+        })?;
+        let dir = std::path::absolute(path)
+            .ok()
+            .and_then(|p| p.parent().map(Path::to_path_buf))
+            .unwrap_or_default();
+        let mut changed = false;
+        let mut fix = |v: &mut Value| {
+            if let Value::String(s) = v {
+                if Path::new(s.as_str()).is_relative() {
+                    *s = dir.join(&*s).display().to_string();
+                    changed = true;
+                }
+            }
+        };
+        for (key, value) in table.iter_mut() {
+            if matches!(
+                key.replace('_', "-").as_str(),
+                "excitation-file" | "strain-file"
+            ) {
+                match value {
+                    Value::Array(list) => list.iter_mut().for_each(&mut fix),
+                    v => fix(v),
+                }
+            }
+        }
+        let text = if changed {
+            format!(
+                "# {} with its input files' paths made absolute (from the spec's folder)\n{}",
+                path.display(),
+                toml::to_string(&table).unwrap_or_default()
+            )
+        } else {
+            text.to_string()
+        };
+        Ok((Self::from_table(table)?, text))
+    }
+}
+
+/// Refuses a swept key whose values give the same simulation at every
+/// point (a repeated value, or a key another overrides): the table would
+/// look like a result and be none. `points` are in mixed-radix order, last
+/// key fastest.
+fn no_sweep_without_effect(
+    swept: &[(String, Vec<Value>)],
+    points: &[SweepPoint],
+) -> Result<(), ConfigError> {
+    let mut stride = 1;
+    for (key, values) in swept.iter().rev() {
+        let n = values.len();
+        if n > 1 {
+            // Each point against the point that differs from it in this key
+            // only, taking this key's first value.
+            let differs = points.iter().any(|p| {
+                let digit = (p.index / stride) % n;
+                digit != 0 && points[p.index - digit * stride].plan != p.plan
+            });
+            if !differs {
+                let shown: Vec<String> = values.iter().map(value_text).collect();
+                return Err(spec_error(
+                    key,
+                    format!("[{}]", shown.join(", ")),
+                    "values that change the simulation: these give the same run at every point \
+                     (a value repeated, or a key that another overrides)",
+                ));
+            }
+        }
+        stride *= n;
+    }
+    Ok(())
+}
+
+/// FNV-1a (64 bits) of `bytes`, as `fnv1a64:` and 16 hex digits.
+fn fnv1a64(bytes: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("fnv1a64:{h:016x}")
 }
 
 /// `key=value, ...` for messages.
