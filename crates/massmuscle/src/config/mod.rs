@@ -818,7 +818,7 @@ impl SimulationConfig {
         }
         if let (Some(end), None) = (implied_end, self.t_end) {
             // The implied end is bounded like an explicit t-end.
-            if !(end <= keys::bounds::TIME) {
+            if end.is_nan() || end > keys::bounds::TIME {
                 let (key, what) = match protocol {
                     P::Sinusoid => ("cycles", "cycles / frequency"),
                     _ => ("strain-file", "the last row's time"),
