@@ -38,7 +38,7 @@ def rows(path):
 
 
 def run(row):
-    prestretch = float(row["prestretch"]) if row["prestretch"] else 0.0
+    prestretch = float(row["prestretch_used"]) if row["prestretch_used"] else 0.0
     mu = Muscle(fibre=row["fibre"], activation=float(row["activation"]), scale=float(row["scale"]), masses=16)
     ref = isotonic(mu, prestretch=prestretch, rtol=RTOL, atol=ATOL)
     return row, ref

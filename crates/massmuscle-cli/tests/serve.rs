@@ -484,7 +484,9 @@ fn concurrent_requests_are_all_answered_and_runs_beyond_the_limit_refused() {
 /// A run of a few seconds whose work estimate is small (the estimate does
 /// not count cycles): 100 work-loop cycles on 64 masses.
 fn long_run() -> Value {
-    json!({"protocol": "sinusoid", "frequency": 2, "cycles": 100, "masses": 64})
+    // About 45 s of estimated work (the explorer allows 60 s), several
+    // seconds of real work: long enough to be cancelled mid-run.
+    json!({"protocol": "sinusoid", "frequency": 2, "cycles": 25, "masses": 64})
 }
 
 #[test]

@@ -50,7 +50,7 @@ fn fields(line: &str) -> Vec<String> {
 /// The numeric columns, each with its budget and whether it is absolute.
 const NUMERIC: [&str; 6] = [
     "mass_kg",
-    "prestretch",
+    "prestretch_used",
     "max_strain_rate",
     "max_strain_rate_ratio",
     "t_peak",
@@ -99,7 +99,7 @@ fn parse(text: &str) -> Vec<Row> {
 fn budget(c: &str, sim: &str) -> (f64, bool) {
     match (c, sim) {
         ("mass_kg", _) => (1e-14, false),
-        ("prestretch", _) => (1e-4, true),
+        ("prestretch_used", _) => (1e-4, true),
         ("max_strain_rate" | "max_strain_rate_ratio", "I") => (1e-6, false),
         ("max_strain_rate" | "max_strain_rate_ratio", _) => (1e-4, false),
         ("t_peak" | "length_at_peak", _) => (1e-4, false),
@@ -224,7 +224,7 @@ fn the_comparison_catches_a_cell_past_its_budget() {
     assert!(moved(i, "max_strain_rate", &|x| x * (1.0 + 5e-7)).is_empty());
     assert_eq!(moved(ii, "max_strain_rate", &|x| x * (1.0 + 2e-4)).len(), 1);
     assert!(moved(ii, "max_strain_rate", &|x| x * (1.0 + 5e-5)).is_empty());
-    assert_eq!(moved(ii, "prestretch", &|x| x + 2e-4).len(), 1);
+    assert_eq!(moved(ii, "prestretch_used", &|x| x + 2e-4).len(), 1);
     assert_eq!(moved(i, "t_peak", &|x| x * (1.0 - 2e-4)).len(), 1);
     assert_eq!(moved(i, "length_at_peak", &|_| f64::NAN).len(), 1);
     let mut rows = converged.clone();
@@ -246,10 +246,10 @@ fn the_converged_table_puts_simulation_ii_peaks_at_l0() {
             ("II", "ok") => {
                 let l = value(r, "length_at_peak").unwrap();
                 worst = worst.max((l - 1.0).abs());
-                let p = value(r, "prestretch").unwrap();
+                let p = value(r, "prestretch_used").unwrap();
                 assert!(p > 0.0 && p <= 0.5, "{}: prestretch {p}", r.name);
             }
-            ("I", _) => assert_eq!(value(r, "prestretch"), None, "{}", r.name),
+            ("I", _) => assert_eq!(value(r, "prestretch_used"), None, "{}", r.name),
             _ => {}
         }
     }

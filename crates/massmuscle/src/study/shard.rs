@@ -21,8 +21,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// The folder of a sweep's folder that holds its shards.
-pub const SHARDS_DIR: &str = "shards";
+pub use super::runner::SHARDS_DIR;
 /// The manifest of a shard folder.
 pub const SHARD_MANIFEST: &str = "shard.json";
 /// The most shards a sweep may be split into.

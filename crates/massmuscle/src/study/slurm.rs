@@ -4,6 +4,7 @@
 //! CLI runs `sbatch`); this module only checks the options, prepares the
 //! folder and writes the scripts.
 
+pub use super::merge::MERGE_SBATCH;
 use super::merge::{shell_quote, SWEEP_SBATCH};
 use super::runner::{prepare_folder, SPEC_COPY};
 use super::shard::{Shard, ShardWork, MAX_SHARDS, SHARDS_DIR};
@@ -12,8 +13,6 @@ use crate::error::{ConfigError, Error};
 use crate::output::write_atomic;
 use std::path::{Path, PathBuf};
 
-/// The merge job's script.
-pub const MERGE_SBATCH: &str = "merge.sbatch";
 /// Where the jobs' output goes, in the sweep folder.
 pub const LOGS_DIR: &str = "logs";
 /// The most CPUs per task accepted.
@@ -225,6 +224,11 @@ pub fn write_slurm_scripts(
         .map(|d| d.join(dir))
         .unwrap_or_else(|_| dir.to_path_buf());
     sbatch_path("out", &given)?;
+    if dir.exists() && !dir.is_dir() {
+        return Err(
+            ConfigError::new("out", dir.display(), "a folder (this path is a file)").into(),
+        );
+    }
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let dir = std::fs::canonicalize(dir).map_err(|e| Error::io(dir, e))?;
     let dir_text = sbatch_path("out", &dir)?;
