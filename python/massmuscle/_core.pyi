@@ -77,7 +77,7 @@ class SimulationKeys(TypedDict, total=False):
     duty: Optional[float]
     """Fraction D of each burst period during which the excitation is on. Unit: 1 (dimensionless). Default: 0.5. Allowed: 0 < duty < 1 (with excitation = bursts)."""
     excitation_file: Optional[Union[str, os.PathLike]]
-    """CSV of the excitation: a header `time_s,excitation`, then rows; linear between rows, constant outside; relative paths are taken from the config file's folder. Unit: none. Default: none (required with table). Allowed: a readable CSV file of `time_s,excitation` rows, times strictly increasing, excitation in [0, 1] (with excitation = table)."""
+    """CSV of the excitation: a header naming the columns `time_s` and `excitation` (read by name, either order), then rows; linear between rows, constant outside; relative paths are taken from the config file's (or sweep spec's) folder. Unit: none. Default: none (required with table). Allowed: a readable CSV file of `time_s,excitation` rows, times strictly increasing, excitation in [0, 1] (with excitation = table)."""
     activation_time: Optional[float]
     """Activation time constant T_act (deactivation: T_act / activation_beta). Unit: s. Default: 0.02. Allowed: 1e-6 <= activation_time <= 10 s (not with excitation = constant)."""
     activation_beta: Optional[float]
@@ -107,13 +107,13 @@ class SimulationKeys(TypedDict, total=False):
     phase: Optional[float]
     """Phase phi of the sinusoid. Unit: rad. Default: 0. Allowed: -1000 <= phase <= 1000 rad (with protocol = sinusoid)."""
     cycles: Optional[int]
-    """Cycles to run (the run lasts cycles / frequency unless t_end is given). Unit: 1 (dimensionless). Default: 3. Allowed: 1 <= cycles <= 10000 (with protocol = sinusoid)."""
+    """Cycles to run (the run lasts cycles / frequency; not with t_end, which sets the length itself). Unit: 1 (dimensionless). Default: 3. Allowed: 1 <= cycles <= 10000 (with protocol = sinusoid)."""
     ramp_rate: Optional[float]
     """Strain rate r of the ramp (negative: shortening). Unit: 1/s. Default: none (required with ramp). Allowed: a finite rate, |ramp_rate| <= 1e4 1/s (with protocol = ramp)."""
     ramp_start: Optional[float]
     """When the ramp starts. Unit: s. Default: 0. Allowed: ramp_start >= 0 s (with protocol = ramp)."""
     strain_file: Optional[Union[str, os.PathLike]]
-    """CSV of the driven point's strain: a header `time_s,strain`, then rows from t = 0; linear between rows, held after the last; relative paths are taken from the config file's folder. Unit: none. Default: none (required with strain-table). Allowed: a readable CSV file of `time_s,strain` rows, the first at t = 0, times strictly increasing, strains in [-0.5, 1] (with protocol = strain-table)."""
+    """CSV of the driven point's strain: a header naming the columns `time_s` and `strain` (read by name, either order), then rows from t = 0; linear between rows, held after the last; relative paths are taken from the config file's (or sweep spec's) folder. Unit: none. Default: none (required with strain-table). Allowed: a readable CSV file of `time_s,strain` rows, the first at t = 0, times strictly increasing, strains in [-0.5, 1] (with protocol = strain-table)."""
     tendon_slack: Optional[float]
     """Slack length of a massless series tendon, in units of L0 (absent: no tendon). Unit: L0. Default: none (no tendon). Allowed: 0 < tendon_slack <= 100."""
     tendon_strain_at_f0: Optional[float]
