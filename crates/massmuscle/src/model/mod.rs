@@ -9,6 +9,7 @@ pub mod drive;
 pub mod ends;
 pub mod laws;
 pub mod muscle;
+pub mod opensim;
 
 pub use chain::Chain;
 pub use curves::{ActiveForceLength, ForceVelocity, PassiveForceLength};
