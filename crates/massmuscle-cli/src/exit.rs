@@ -51,7 +51,7 @@ pub fn err(args: std::fmt::Arguments<'_>) {
 /// The exit status of a library error.
 pub fn code(e: &Error) -> u8 {
     match e {
-        Error::Config(_) | Error::Merge(_) => BAD_INPUT,
+        Error::Config(_) | Error::Merge(_) | Error::Osim(_) => BAD_INPUT,
         Error::Simulation(_) | Error::Other(_) => SIMULATION_FAILED,
         Error::Io { .. } => WRITE_FAILED,
     }

@@ -27,6 +27,7 @@ macro_rules! eprintln {
 
 mod cluster_cmd;
 mod exit;
+mod osim_cmd;
 mod study_cmd;
 
 /// Mass-enhanced Hill-type muscle simulations: a chain of point masses
@@ -62,6 +63,10 @@ enum Command {
     /// List every simulation key (TOML key, flag and Python argument) with
     /// its unit, default and allowed values.
     Keys(KeysArgs),
+    /// List the muscles of an OpenSim model (.osim): class, F0, optimal
+    /// fibre length, tendon slack length, pennation, vmax and the mass
+    /// rho F0 L_opt / sigma.
+    Osim(osim_cmd::OsimArgs),
 }
 
 /// Arguments of `massmuscle keys`.
@@ -402,6 +407,7 @@ fn main() -> ExitCode {
         Command::Merge(args) => cluster_cmd::merge(args),
         Command::Keys(args) => keys(args),
         Command::ForceVelocity(args) => force_velocity(args),
+        Command::Osim(args) => osim_cmd::osim(args),
     };
     exit::finish(result)
 }

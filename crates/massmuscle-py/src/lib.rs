@@ -137,6 +137,7 @@ fn to_py_err(py: Python<'_>, e: Error, names: Names) -> PyErr {
             e => e,
         },
         Error::Merge(m) => PyValueError::new_err(m.to_string()),
+        Error::Osim(o) => PyValueError::new_err(o.to_string()),
         // The message says the time once, the segment as the user counts
         // them in the arrays.
         Error::Simulation(s) => {

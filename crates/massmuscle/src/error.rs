@@ -117,6 +117,10 @@ pub enum Error {
     /// Shards that cannot be merged (bad input).
     #[error(transparent)]
     Merge(#[from] MergeError),
+    /// An OpenSim model file that cannot be used (bad input; the message
+    /// names the element).
+    #[error(transparent)]
+    Osim(#[from] crate::model::opensim::osim::OsimError),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {

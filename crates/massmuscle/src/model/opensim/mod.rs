@@ -21,6 +21,7 @@
 
 pub mod degroote2016;
 pub mod millard2012;
+pub mod osim;
 pub mod thelen2003;
 
 use crate::error::ConfigError;

@@ -1,0 +1,133 @@
+//! `massmuscle osim MODEL.osim`: the muscles of an OpenSim model with
+//! their class, Hill parameters and the mass their volume gives
+//! (docs/opensim.md).
+
+use clap::Args;
+use massmuscle::config::keys::bounds;
+use massmuscle::model::opensim::osim;
+use massmuscle::model::BASE_MUSCLE;
+use massmuscle::{ConfigError, Error};
+use std::path::PathBuf;
+
+/// Arguments of `massmuscle osim`.
+#[derive(Args)]
+pub struct OsimArgs {
+    /// The OpenSim model file (.osim, OpenSim 4 XML).
+    model: PathBuf,
+    /// Muscle density rho for the mass rho F0 L_opt / sigma, kg/m^3
+    /// (default: the `density` key's, 1060).
+    #[arg(long, allow_negative_numbers = true)]
+    density: Option<f64>,
+    /// Specific tension sigma for the mass, Pa (default: the `max-stress`
+    /// key's, 200e3).
+    #[arg(long = "max-stress", allow_negative_numbers = true)]
+    max_stress: Option<f64>,
+    /// Print JSON (every property and curve parameter) instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn within(name: &str, value: f64, (lo, hi): (f64, f64), unit: &str) -> Result<f64, Error> {
+    if value.is_finite() && (lo..=hi).contains(&value) {
+        Ok(value)
+    } else {
+        Err(ConfigError::new(name, value, format!("{lo:e} <= {name} <= {hi:e} {unit}")).into())
+    }
+}
+
+/// Lists the model's muscles.
+pub fn osim(args: &OsimArgs) -> Result<(), Error> {
+    let density = within(
+        "density",
+        args.density.unwrap_or(BASE_MUSCLE.density),
+        bounds::DENSITY,
+        "kg/m^3",
+    )?;
+    let sigma = within(
+        "max-stress",
+        args.max_stress.unwrap_or(BASE_MUSCLE.max_stress),
+        bounds::MAX_STRESS,
+        "Pa",
+    )?;
+    let path = args.model.display().to_string();
+    let bytes = std::fs::read(&args.model)
+        .map_err(|e| ConfigError::new("model", &path, format!("a readable file ({e})")))?;
+    let text = String::from_utf8(bytes)
+        .map_err(|_| ConfigError::new("model", &path, "a UTF-8 text file"))?;
+    let model = osim::parse(&text).map_err(|mut e| {
+        e.element = format!("{path}: {}", e.element);
+        e
+    })?;
+    if args.json {
+        let muscles: Vec<serde_json::Value> = model
+            .muscles
+            .iter()
+            .map(|m| {
+                let mut v = serde_json::to_value(m).expect("plain values");
+                v["mass_kg"] = serde_json::json!(m.mass(density, sigma));
+                v
+            })
+            .collect();
+        let out = serde_json::json!({
+            "model": model.name, "density_kg_m3": density, "max_stress_pa": sigma,
+            "mass_formula": "density * max_isometric_force * optimal_fiber_length / max_stress",
+            "muscles": muscles,
+        });
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&out).expect("plain values")
+        );
+        return Ok(());
+    }
+    println!(
+        "# model {}: {} muscles; mass = rho F0 L_opt / sigma, rho = {density} kg/m^3, sigma = {sigma} Pa",
+        model.name,
+        model.muscles.len()
+    );
+    println!("# pennation in degrees at optimal length; vmax in optimal lengths/s; * = OpenSim default (omitted in the file)");
+    println!(
+        "{:<24} {:<28} {:>10} {:>9} {:>9} {:>9} {:>6} {:>10}",
+        "muscle", "class", "F0_N", "L_opt_m", "slack_m", "penn_deg", "vmax", "mass_kg"
+    );
+    for m in &model.muscles {
+        let mark = |p: &str| {
+            if m.defaulted.iter().any(|d| d == p) {
+                "*"
+            } else {
+                ""
+            }
+        };
+        println!(
+            "{:<24} {:<28} {:>10} {:>9} {:>9} {:>9} {:>6} {:>10.5}",
+            m.name,
+            m.class,
+            format!(
+                "{:.2}{}",
+                m.max_isometric_force,
+                mark("max_isometric_force")
+            ),
+            format!(
+                "{:.4}{}",
+                m.optimal_fiber_length,
+                mark("optimal_fiber_length")
+            ),
+            format!(
+                "{:.4}{}",
+                m.tendon_slack_length,
+                mark("tendon_slack_length")
+            ),
+            format!(
+                "{:.2}{}",
+                m.pennation_angle_at_optimal.to_degrees(),
+                mark("pennation_angle_at_optimal")
+            ),
+            format!(
+                "{}{}",
+                m.max_contraction_velocity,
+                mark("max_contraction_velocity")
+            ),
+            m.mass(density, sigma),
+        );
+    }
+    Ok(())
+}
