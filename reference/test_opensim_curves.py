@@ -38,6 +38,10 @@ if sys.version_info[:2] != (3, 11):
 import numpy as np  # noqa: E402
 import opensim as osim  # noqa: E402  (a missing install on 3.11 is a failure, not a skip)
 
+# No opensim.log in the working directory, and only warnings and errors printed.
+osim.Logger.removeFileSink()
+osim.Logger.setLevelString("warn")
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 BIN = os.environ.get(
     "MASSMUSCLE_OPENSIM_CURVES", str(ROOT / "target" / "release" / "examples" / "opensim_curves")

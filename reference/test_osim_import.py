@@ -28,6 +28,10 @@ if sys.version_info[:2] != (3, 11):
 
 import opensim as osim  # noqa: E402
 
+# No opensim.log in the working directory, and only warnings and errors printed.
+osim.Logger.removeFileSink()
+osim.Logger.setLevelString("warn")
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 BIN = os.environ.get("MASSMUSCLE_BIN", str(ROOT / "target" / "release" / "massmuscle"))
 HILL = ["max_isometric_force", "optimal_fiber_length", "tendon_slack_length",
