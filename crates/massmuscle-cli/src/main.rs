@@ -27,6 +27,7 @@ macro_rules! eprintln {
 
 mod cluster_cmd;
 mod exit;
+mod osim_cmd;
 mod serve;
 mod study_cmd;
 
@@ -66,6 +67,10 @@ enum Command {
     /// A local web explorer of the chain: a page and a JSON API on
     /// 127.0.0.1 that run the same simulations (see docs/explorer.md).
     Serve(serve::ServeArgs),
+    /// List the muscles of an OpenSim model (.osim): class, F0, optimal
+    /// fibre length, tendon slack length, pennation, vmax and the mass
+    /// rho F0 L_opt / sigma.
+    Osim(osim_cmd::OsimArgs),
 }
 
 /// Arguments of `massmuscle keys`.
@@ -441,6 +446,7 @@ fn main() -> ExitCode {
         Command::Keys(args) => keys(args),
         Command::ForceVelocity(args) => force_velocity(args),
         Command::Serve(args) => serve::serve(args),
+        Command::Osim(args) => osim_cmd::osim(args),
     };
     exit::finish(result)
 }

@@ -214,6 +214,7 @@ fn to_py_err(py: Python<'_>, e: Error, names: Names) -> PyErr {
     match e {
         Error::Config(c) => config_error(&c, names),
         Error::Merge(m) => PyValueError::new_err(python_wording(&m.to_string())),
+        Error::Osim(o) => PyValueError::new_err(o.to_string()),
         // The message says the time once (the solver's text repeats it in
         // parentheses), in Python's words; the segment as the user counts
         // them in the arrays.

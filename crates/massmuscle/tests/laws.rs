@@ -158,3 +158,43 @@ fn a_new_law_changes_the_result_and_balances_its_energy() {
     let json = serde_json::to_string(&toy.muscle.active_curve).unwrap();
     assert!(json.contains("toy-parabola"), "{json}");
 }
+
+#[test]
+fn opensims_degroote_laws_drive_the_chain_through_the_same_interface() {
+    use massmuscle::model::opensim::{law_of_strain, law_of_strain_rate};
+    use std::collections::BTreeMap;
+    let base = plan("scale = 5\nactivation = 0.5\nmasses = 8\n");
+    let fl = law_of_strain("degroote2016", "active-force-length", BTreeMap::new()).unwrap();
+    let fp = law_of_strain("degroote2016", "passive-force-length", BTreeMap::new()).unwrap();
+    let fv = law_of_strain_rate(
+        "degroote2016",
+        "force-velocity",
+        BTreeMap::new(),
+        base.muscle.fibre.epsdot0.abs(),
+    )
+    .unwrap();
+    // At the optimum the active law is 1 (its peak is 1.0011 at l = 1.013)
+    // and the force-velocity law is 1 at rest and 0 at -v_max.
+    assert!((fl.value(0.0) - 1.0).abs() < 1e-12, "{}", fl.value(0.0));
+    assert!((fv.value(0.0) - 1.0).abs() < 1e-9, "{}", fv.value(0.0));
+    assert!(fv.value(base.muscle.fibre.epsdot0).abs() < 1e-3);
+    let points: Vec<f64> = (0..30).map(|k| -0.3 + 0.02 * k as f64).collect();
+    assert!(consistency(&*fl, &points, 1e-6).0 < 1e-5);
+    let rates: Vec<f64> = (0..30).map(|k| -9.0 + 0.6 * k as f64).collect();
+    assert!(consistency(&*fv, &rates, 1e-6).0 < 1e-5);
+    let mut p = base.clone();
+    p.muscle.active_curve = ForceLengthLaw::Custom(fl);
+    p.muscle.passive_curve = PassiveLaw::Custom(fp);
+    p.muscle.force_velocity_curve = Some(fv);
+    p.energy = true;
+    let o = massmuscle::simulate(&p, false).unwrap();
+    let m = o.shortening().unwrap();
+    assert_eq!(m.status, massmuscle::Status::Ok, "{m:?}");
+    // A light muscle shortens at close to its unloaded rate.
+    assert!(
+        m.max_strain_rate_ratio > 0.5 && m.max_strain_rate_ratio < 1.1,
+        "{m:?}"
+    );
+    let e = o.energy.unwrap();
+    assert!(e.residual.abs() < 1e-6 * e.work_active.abs(), "{e:?}");
+}
