@@ -121,6 +121,25 @@ impl std::fmt::Display for MergeError {
 
 impl std::error::Error for MergeError {}
 
+/// An element of an OpenSim model file (`model::opensim::osim`) that
+/// could not be read: bad input, like a [`ConfigError`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct OsimError {
+    /// The element: its path from the document root (muscles by name) and
+    /// its line.
+    pub element: String,
+    /// What is wrong with it.
+    pub message: String,
+}
+
+impl std::fmt::Display for OsimError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.element, self.message)
+    }
+}
+
+impl std::error::Error for OsimError {}
+
 /// Any error of the library.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
@@ -136,7 +155,7 @@ pub enum Error {
     /// An OpenSim model file that cannot be used (bad input; the message
     /// names the element).
     #[error(transparent)]
-    Osim(#[from] crate::model::opensim::osim::OsimError),
+    Osim(#[from] OsimError),
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {

@@ -12,7 +12,6 @@
 
 use super::{degroote2016, millard2012, thelen2003, Params};
 use std::collections::BTreeMap;
-use std::fmt;
 
 /// The muscle classes read (the families of [`super`]).
 pub const SUPPORTED: [&str; 3] = [
@@ -21,23 +20,7 @@ pub const SUPPORTED: [&str; 3] = [
     "DeGrooteFregly2016Muscle",
 ];
 
-/// An element of the file that could not be read.
-#[derive(Debug, Clone, PartialEq)]
-pub struct OsimError {
-    /// The element: its path from the document root (muscles by name) and
-    /// its line.
-    pub element: String,
-    /// What is wrong with it.
-    pub message: String,
-}
-
-impl fmt::Display for OsimError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.element, self.message)
-    }
-}
-
-impl std::error::Error for OsimError {}
+pub use crate::error::OsimError;
 
 /// One muscle of a model, as OpenSim would build it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
