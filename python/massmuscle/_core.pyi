@@ -76,7 +76,7 @@ class SimulationKeys(TypedDict, total=False):
     """Bursts per second. Unit: Hz. Default: none (required with bursts). Allowed: 0 < burst_frequency <= 1e4 Hz (with excitation = bursts)."""
     duty: Optional[float]
     """Fraction D of each burst period during which the excitation is on. Unit: 1 (dimensionless). Default: 0.5. Allowed: 0 < duty < 1 (with excitation = bursts)."""
-    excitation_file: Optional[Union[str, os.PathLike]]
+    excitation_file: Optional[Union[str, os.PathLike[str]]]
     """CSV of the excitation: a header naming the columns `time_s` and `excitation` (read by name, either order), then rows; linear between rows, constant outside; relative paths are taken from the config file's (or sweep spec's) folder. Unit: none. Default: none (required with table). Allowed: a readable CSV file of `time_s,excitation` rows, times strictly increasing, excitation in [0, 1] (with excitation = table)."""
     activation_time: Optional[float]
     """Activation time constant T_act (deactivation: T_act / activation_beta). Unit: s. Default: 0.02. Allowed: 1e-6 <= activation_time <= 10 s (not with excitation = constant)."""
@@ -112,7 +112,7 @@ class SimulationKeys(TypedDict, total=False):
     """Strain rate r of the ramp (negative: shortening). Unit: 1/s. Default: none (required with ramp). Allowed: a finite rate, |ramp_rate| <= 1e4 1/s (with protocol = ramp)."""
     ramp_start: Optional[float]
     """When the ramp starts. Unit: s. Default: 0. Allowed: ramp_start >= 0 s (with protocol = ramp)."""
-    strain_file: Optional[Union[str, os.PathLike]]
+    strain_file: Optional[Union[str, os.PathLike[str]]]
     """CSV of the driven point's strain: a header naming the columns `time_s` and `strain` (read by name, either order), then rows from t = 0; linear between rows, held after the last; relative paths are taken from the config file's (or sweep spec's) folder. Unit: none. Default: none (required with strain-table). Allowed: a readable CSV file of `time_s,strain` rows, the first at t = 0, times strictly increasing, strains in [-0.5, 1] (with protocol = strain-table)."""
     tendon_slack: Optional[float]
     """Slack length of a massless series tendon, in units of L0 (absent: no tendon). Unit: L0. Default: none (no tendon). Allowed: 0 < tendon_slack <= 100."""
@@ -134,7 +134,31 @@ class SimulationKeys(TypedDict, total=False):
     """Integrate the work of the segments and the load (the summary's energy). Unit: none. Default: true. Allowed: true or false."""
 # </generated>
 
+class MetricInfo(TypedDict):
+    """One metric of a protocol (``Result.metrics``), as the library defines it."""
+
+    name: str
+    unit: str
+    kind: str
+    per_cycle: bool
+
+class SeriesInfo(TypedDict):
+    """One time series of a ``Result``."""
+
+    name: str
+    unit: str
+    dims: List[str]
+    optional: bool
+    csv: str
+
 def keys() -> List[KeyInfo]: ...
+def metrics() -> List[MetricInfo]: ...
+def statuses() -> List[Tuple[str, str]]: ...
+def series() -> List[SeriesInfo]: ...
+def table_columns() -> Dict[str, str]: ...
+def unknown_keyword_message(function: str, name: str) -> str: ...
+def config_file(path: Union[str, os.PathLike[str]]) -> Dict[str, Any]: ...
+def save(config: Mapping[str, Any], out: Union[str, os.PathLike[str]], force: bool = ...) -> None: ...
 def simulate(
     config: Union[SimulationKeys, Mapping[str, Any]],
     record: bool = ...,

@@ -110,7 +110,10 @@ pub fn metrics() -> Vec<MetricInfo> {
                 continue;
             }
             let unit = match name.as_str() {
-                "prestretch" | "prestretch_residual" | "massless_ratio" => "1",
+                // The summary's unit of the prestretch (and the table's of
+                // `prestretch_used`) is "strain".
+                "prestretch" => "strain",
+                "prestretch_residual" | "massless_ratio" => "1",
                 "massless_strain_rate" => "1/s",
                 other => unit_of(kind, other).unwrap_or(""),
             };
