@@ -16,21 +16,10 @@ import re
 import os
 import pathlib
 import subprocess
-import sys
 
 import pytest
 
-if sys.version_info[:2] != (3, 11):
-    pytest.skip(
-        f"OpenSim 4.6 ships a wheel for CPython 3.11 only; this is {sys.version.split()[0]}",
-        allow_module_level=True,
-    )
-
-import opensim as osim  # noqa: E402
-
-# No opensim.log in the working directory, and only warnings and errors printed.
-osim.Logger.removeFileSink()
-osim.Logger.setLevelString("warn")
+from opensim_setup import osim  # noqa: E402  (skips the module where OpenSim cannot run)
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 BIN = os.environ.get("MASSMUSCLE_BIN", str(ROOT / "target" / "release" / "massmuscle"))

@@ -10,7 +10,7 @@
 //! absolute; simulation II's peak rate and ratio 1e-4 (they inherit the
 //! prestretch's error).
 
-use massmuscle::study::{run_study, SweepOptions};
+mod common;
 
 /// The converged table, stored in the repository.
 const CONVERGED: &str = include_str!("../../../reference/converged/study.csv");
@@ -175,13 +175,7 @@ fn compare(got: &[Row], converged: &[Row]) -> (Vec<String>, Vec<(String, Worst, 
 fn the_study_at_default_tolerances_is_within_budget_of_the_converged_table() {
     let converged = parse(CONVERGED);
     assert_eq!(converged.len(), 900);
-    let dir = tempfile::tempdir().unwrap();
-    let opts = SweepOptions {
-        jobs: Some(2),
-        ..Default::default()
-    };
-    run_study(dir.path(), 16, &opts, &|_, _| {}).unwrap();
-    let text = std::fs::read_to_string(dir.path().join("study.csv")).unwrap();
+    let text = common::seed_study_table();
     let (violations, worst) = compare(&parse(&text), &converged);
     println!("worst error per column against reference/converged/study.csv:");
     for (column, w, bound) in &worst {

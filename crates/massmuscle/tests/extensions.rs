@@ -5,7 +5,7 @@
 
 use massmuscle::config::SimulationConfig;
 use massmuscle::protocol::{simulate, Outcome};
-use massmuscle::study::{run_study, SweepOptions};
+mod common;
 use toml::{Table, Value};
 
 /// The free-contraction metrics of a simulation I or II.
@@ -43,13 +43,7 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 /// unchanged from commit c07688d to 11ea2b7).
 #[test]
 fn the_study_table_is_bit_for_bit_what_it_was() {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = SweepOptions {
-        jobs: Some(2),
-        ..Default::default()
-    };
-    run_study(dir.path(), 16, &opts, &|_, _| {}).unwrap();
-    let text = std::fs::read_to_string(dir.path().join("study.csv")).unwrap();
+    let text = common::seed_study_table();
     let (first, rest) = text.split_once('\n').unwrap();
     assert!(first.starts_with("# massmuscle "), "{first}");
     assert_eq!(rest.lines().count(), 901);
