@@ -69,11 +69,11 @@ const RECORDED_LIBM: u64 = 0xb284_544f_7111_3eff;
 /// moved by at most 7.6e-7 relative (simulation II; simulation I 5.4e-8),
 /// `t_peak` 1.2e-5, `length_at_peak` 2.7e-6, prestretch 3.5e-7 absolute,
 /// the same statuses and messages; the worst error per column against the
-/// converged table is in docs/performance.md; then by Fv as one quotient
-/// and the strain by the reciprocal of `l0` (issue 26), by at most 1.5e-11
-/// (`t_peak`; rates 3.4e-13, prestretch 8.4e-14 absolute), roundoff.
+/// converged table is in docs/performance.md; then by the strain by the
+/// reciprocal of `l0` (issue 26), by at most 1.6e-11 (`t_peak`; rates
+/// 4.1e-13, prestretch 9.8e-14 absolute), roundoff.
 /// Lines 2.. have sha256
-/// 0238da7b85a9c00d735513a074ba7ba882ff6b513754df7f74171f18f8cf6dd6
+/// ae59ab2473958184f05c947d42b9b0417206a4cfc47ab32aecfca00f3029c9e9
 /// (before: 16649bf0e7012cf665a68b5375a4220b225ecff76a7ea75fdf7439e9ac4a24ec
 /// from the first step's cut;
 /// d0acb554d598af65203686fa17f1ed7e48c35566ebe0aab566f2c8909c28479c
@@ -113,10 +113,10 @@ fn the_study_table_is_bit_for_bit_what_it_was() {
     let old_header = header.replace("prestretch_used", "prestretch");
     assert_eq!(
         fnv1a(format!("{old_header}\n{rows}").as_bytes()),
-        0xcb8a_7343_e06b_5a60,
+        0x18d7_0229_8c7f_7d14,
         "study.csv changed: a deliberate solver change must say so and update this checksum"
     );
-    assert_eq!(fnv1a(rest.as_bytes()), 0x2d28_c43b_5d86_bdfe);
+    assert_eq!(fnv1a(rest.as_bytes()), 0x6ac9_a6b5_4c70_0376);
     // Without the simulation II notes (issue 25 item 4), every other byte
     // as recorded.
     let note = |line: &str| -> String {
@@ -134,7 +134,7 @@ fn the_study_table_is_bit_for_bit_what_it_was() {
     assert_eq!(rows.matches("unloaded maximum").count(), 119);
     assert_eq!(
         fnv1a(format!("{old_header}\n{}\n", stripped.join("\n")).as_bytes()),
-        0x2881_2378_3d18_022c
+        0xaa18_adcf_eaab_0294
     );
 }
 

@@ -108,24 +108,19 @@ impl ForceVelocity {
     /// written, giving `Fv < 0`; it is not clipped.
     #[inline]
     pub fn eval(&self, epsdot: f64) -> (f64, f64) {
-        // Each branch as one quotient in `epsdot` (multiplying through by
-        // `k epsdot0`): one division where `x = epsdot / epsdot0` and the
-        // nested quotients took three, which the right-hand side waits on.
-        let (e0, k) = (self.epsdot0, self.curvature);
-        let k_e0 = k * e0;
+        let x = epsdot / self.epsdot0; // > 0 when shortening
+        let k = self.curvature;
         if epsdot < 0.0 {
-            // (1 - x) / (1 + x / k) = k (e0 - e) / (k e0 + e)
-            let den = k_e0 + epsdot;
-            let value = k * (e0 - epsdot) / den;
-            let slope = -k_e0 * (k + 1.0) / (den * den);
-            (value, slope)
+            let den = 1.0 + x / k;
+            let value = (1.0 - x) / den;
+            let dvalue_dx = -(1.0 + 1.0 / k) / (den * den);
+            (value, dvalue_dx / self.epsdot0)
         } else {
-            // (1 + x) / (1 - (s / k) x) = k (e0 + e) / (k e0 - s e)
-            let s = self.eccentric_slope;
-            let den = k_e0 - s * epsdot;
-            let value = self.eccentric_plateau - self.eccentric_gain * k * (e0 + epsdot) / den;
-            let slope = -self.eccentric_gain * k_e0 * (k + s) / (den * den);
-            (value, slope)
+            let c = self.eccentric_slope / k;
+            let den = 1.0 - c * x;
+            let value = self.eccentric_plateau - self.eccentric_gain * (1.0 + x) / den;
+            let dvalue_dx = -self.eccentric_gain * (1.0 + c) / (den * den);
+            (value, dvalue_dx / self.epsdot0)
         }
     }
 
