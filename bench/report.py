@@ -205,14 +205,31 @@ for n in masses:
     same = cv["wall"] / ours["wall"]
     eq = equal.get((n, CV))
     acc = "massmuscle more accurate" if ours["error"] <= cv["error"] else "massmuscle less accurate"
-    # Issue 13: at least 2x at every N, 3x from N = 256.
+    # Issue 13: at least 2x at every N, 3x from N = 256 (issue 26: at equal
+    # accuracy), both ways round: massmuscle's cheapest run at least as
+    # accurate as CVODE's rtol 1e-8 run (eq[1]), and CVODE's cheapest run
+    # at least as accurate as massmuscle's rtol 1e-8 run (eq[0]). Where
+    # none of CVODE's runs is that accurate, that way counts as met only
+    # if CVODE ran tighter than 1e-8 (at N >= 1024 it runs at 1e-8 alone:
+    # not measured).
     need = 3.0 if n >= 256 else 2.0
-    # Strict: massmuscle's cheapest run at least as accurate as CVODE's
-    # rtol 1e-8 run must be faster by the required factor.
-    verdict = "met" if eq and not math.isnan(eq[1]) and eq[1] >= need else "NOT met"
-    lines.append(f"- N = {n}: CVODE (analytic Jacobian) / massmuscle = {same:.2f} at rtol 1e-8 ({acc}: "
+    if eq is None:
+        lines.append(f"- N = {n}: equal accuracy n/a")
+        continue
+    cv_tighter = any(r["rtol"] < 1e-8 * (1 - 1e-9) for r in by.get((n, CV), []))
+    ours_way = "met" if not math.isnan(eq[1]) and eq[1] >= need else "NOT met"
+    if math.isnan(eq[0]):
+        cv_way = "met" if cv_tighter else "not measured"
+    else:
+        cv_way = "met" if eq[0] >= need else "NOT met"
+    verdict = ours_way if ours_way == cv_way else f"{ours_way} with massmuscle at least as accurate, {cv_way} with CVODE at least as accurate"
+    ours_text = "none of massmuscle's runs as accurate" if math.isnan(eq[1]) else f"{eq[1]:.2f}"
+    cv_text = (("none of CVODE's runs as accurate" if cv_tighter else "CVODE not run tighter")
+               if math.isnan(eq[0]) else f"{eq[0]:.2f}")
+    lines.append(f"- N = {n}: CVODE (exact-slope analytic Jacobian) / massmuscle = {same:.2f} at rtol 1e-8 ({acc}: "
                  f"{ours['error']:.1e} vs {cv['error']:.1e}); with massmuscle at least as accurate: "
-                 f"{'%.2f' % eq[1] if eq else 'n/a'}; target >= {need:.0f}x: {verdict}")
+                 f"{ours_text}; with CVODE at least as accurate: {cv_text}; "
+                 f"target >= {need:.0f}x: {verdict}")
 for n in masses:
     dq, ours = at(n, "cvode-bdf-band-dq-jac"), at(n, OURS)
     eq = equal.get((n, "cvode-bdf-band-dq-jac"))
@@ -235,7 +252,8 @@ for n in masses:
 t64, t1024 = at(64, OURS), at(1024, OURS)
 if t64 and t1024:
     g = t1024["wall"] / t64["wall"]
-    lines.append(f"- time(N = 1024) / time(N = 64) = {g:.1f} (linear: 16; target <= 20): {'met' if g <= 20 else 'NOT met'}")
+    # Issue 26: at most 18 (issue 13 asked 20).
+    lines.append(f"- time(N = 1024) / time(N = 64) = {g:.1f} (linear: 16; target <= 18): {'met' if g <= 18 else 'NOT met'}")
 for r in records:
     if r["tool"] == "study":
         lines.append(f"- full default study (`massmuscle study --jobs {r['jobs']}`): {r['wall']:.2f} s"

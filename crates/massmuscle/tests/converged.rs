@@ -172,14 +172,9 @@ fn compare(got: &[Row], converged: &[Row]) -> (Vec<String>, Vec<(String, Worst, 
 
 /// The N-convergence table the seed report shows (stored in
 /// `reference/convergence/`, measured by `massmuscle study --name
-/// convergence`, 44 minutes) is of these N = 16 results: each stored
-/// `at_16` equals the study's ratio within the ratio's budget against the
-/// converged table and within a quarter of that row's own N-convergence
-/// `error`. A solver change moves `at_16` by its integration error (sim II
-/// up to 7.6e-7, where the table's errors are 1.5e-7 and up), which leaves
-/// the table's error estimates right to their second digit; a model change
-/// moves the ratios by more and fails here until the table is measured
-/// again.
+/// convergence`) is of these N = 16 results: each stored `at_16` equals the
+/// study's ratio to 1e-9 relative, so a model change that moves them
+/// fails here until the table is measured again.
 fn stored_convergence_is_of_these_results(got: &[Row]) {
     let stored: serde_json::Value = serde_json::from_str(include_str!(
         "../../../reference/convergence/convergence.json"
@@ -188,7 +183,7 @@ fn stored_convergence_is_of_these_results(got: &[Row]) {
     let rows = stored["rows"].as_array().unwrap();
     assert_eq!(rows.len(), got.len());
     let text = |r: &serde_json::Value, k: &str| r[k].as_str().unwrap().to_string();
-    let (mut worst, mut moved): (f64, Vec<String>) = (0.0, vec![]);
+    let mut worst: f64 = 0.0;
     for r in rows {
         let name = format!(
             "{} q={} scale={} sim {}",
@@ -208,24 +203,12 @@ fn stored_convergence_is_of_these_results(got: &[Row]) {
             .and_then(|(_, v)| *v)
             .unwrap();
         let at_16 = r["at_16"].as_f64().unwrap();
-        let shift = ((ratio - at_16) / at_16).abs();
-        let n_error = r["error"].as_f64().unwrap().abs();
-        let (ratio_budget, _) = budget("max_strain_rate_ratio", &text(r, "simulation"));
-        let allowed = ratio_budget.min(0.25 * n_error);
-        if shift > allowed {
-            moved.push(format!(
-                "{name}: at_16 {at_16} against {ratio}: {shift:.2e} > {allowed:.2e}"
-            ));
-        }
-        worst = worst.max(shift / n_error);
+        worst = worst.max(((ratio - at_16) / at_16).abs());
     }
-    println!(
-        "stored N-convergence table against these N = 16 ratios: worst shift {worst:.3} of the row's error"
-    );
+    println!("stored N-convergence table against these N = 16 ratios: worst {worst:.2e}");
     assert!(
-        moved.is_empty(),
-        "the stored N-convergence table is of other results (measure it again):\n{}",
-        moved.join("\n")
+        worst < 1e-9,
+        "the stored N-convergence table is of other results: {worst:e}"
     );
 }
 

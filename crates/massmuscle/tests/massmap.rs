@@ -54,7 +54,7 @@ fn the_massless_reference_is_the_density_to_zero_limit_and_the_penalty_vanishes(
     assert!(reference > 0.0, "{reference}");
     let mut previous = f64::INFINITY;
     let mut penalties = vec![];
-    // At rtol 1e-11 (atol alike): the lightest chain's penalty, 2.3e-9
+    // At rtol 1e-11 (atol 1e-2 rtol, as by default): the lightest chain's penalty, 2.3e-9
     // (2.8e-9 at rtol 1e-10, 2.4e-9 at 1e-12), is below the work's
     // integration error at the default 1e-8, which moved it between -7e-9
     // and 1.2e-8 as roundoff-level solver changes sent the step control

@@ -322,7 +322,7 @@ mod fixed {
     /// The cut of `h` when the iteration matrix is singular.
     pub const SINGULAR_CUT: f64 = 0.5;
     /// The cut of `h` when the very first step (a guessed size) is
-    /// rejected by the error test or its Newton iteration fails.
+    /// rejected by the error test.
     pub const FIRST_REJECTION_CUT: f64 = 0.1;
     /// The floor of the error kept for the predictive controller.
     pub const ERR_ACC_FLOOR: f64 = 1e-2;
@@ -678,23 +678,6 @@ impl StepController {
             fixed::FIRST_REJECTION_CUT * h
         } else {
             h_new
-        }
-    }
-
-    /// The factor on `h` after Newton failed with the proposed `cut`: on
-    /// the very first step, whose size was a guess, at least tenfold (as
-    /// RADAU5 cuts a first step that fails the error test). A first step
-    /// too long for Newton is usually too long by orders of magnitude (the
-    /// chain at rest sits on Fv's kink, and Newton converges only for `h`
-    /// near the stiffest segment's time scale), and the mild cuts the rate
-    /// predicts (0.6-0.8) took 6 attempts at N = 16 and 20 at N = 1024 to
-    /// get there; a step cut too far costs little, since the next may grow
-    /// eightfold.
-    fn newton_failure_cut(&self, cut: f64) -> f64 {
-        if self.first {
-            cut.min(fixed::FIRST_REJECTION_CUT)
-        } else {
-            cut
         }
     }
 
@@ -1243,7 +1226,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             if !newton.converged {
                 self.stats.rejected_steps += 1;
                 self.stats.newton_failures += 1;
-                self.h *= self.controller.newton_failure_cut(newton.h_factor);
+                self.h *= newton.h_factor;
                 self.controller.attempt_failed();
                 self.jacobian.attempt_failed();
                 continue;
