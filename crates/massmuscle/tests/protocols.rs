@@ -37,6 +37,35 @@ const CYCLIC: &str =
     "masses = 8\nprotocol = \"sinusoid\"\nstrain-amplitude = 0.05\nfrequency = 2\n\
     excitation = \"bursts\"\nburst-frequency = 2\nduty = 0.55\nexcitation-on = 0.08125\n";
 
+/// Near the end of an isometric contraction through a tendon every segment
+/// approaches rest from one side, inside Fv's kink band. The Newton matrix's
+/// mean kink slope is 2x off for such a segment, simplified Newton then
+/// contracts at 0.5 at any step size, and the step control used to lock
+/// into steps of 1e-8 s: at N = 512, rtol 2e-9 more than 20 000 steps
+/// (3449 Newton failures at t = 0.229 s), and at N = 256, rtol 1e-7 (with
+/// the first step's tenfold cut) more than a million. The one-sided slopes
+/// a Newton failure lets the chain choose (`Chain::refine_kink_slopes`)
+/// take both through in a few hundred steps.
+#[test]
+fn the_slow_end_of_an_isometric_contraction_with_a_tendon_takes_no_tiny_steps() {
+    for (masses, rtol) in [(512, 2e-9), (256, 1e-7)] {
+        let text = format!(
+            "fibre = \"fast\"\nmasses = {masses}\nprotocol = \"isometric\"\ntendon-slack = 1\n\
+             excitation = \"step\"\nexcitation-max = 1\nt-end = 0.3\nrtol = {rtol:e}\n\
+             atol = {:e}\nmax-steps = 5000\n",
+            rtol / 100.0
+        );
+        let o = run(&text, false);
+        println!("N = {masses}, rtol {rtol:e}: {:?}", o.stats);
+        assert!(
+            o.stats.steps < 1500,
+            "N = {masses}, rtol {rtol:e}: {} steps ({} Newton failures)",
+            o.stats.steps,
+            o.stats.newton_failures
+        );
+    }
+}
+
 #[test]
 fn isometric_uniform_chain_does_not_move_and_holds_the_static_force() {
     for (e0, q) in [(0.0, 1.0), (0.1, 0.4), (-0.15, 0.7)] {

@@ -97,6 +97,17 @@ pub trait OdeSystem {
         self.rhs(t, y, dy)
     }
 
+    /// Simplified Newton failed on a step from `(t, y)`, the state the
+    /// Jacobian in hand was evaluated at; its last iterates are the stage
+    /// states `y + z[k]`. A system whose Jacobian makes a choice at `y`
+    /// that the iterates can inform (the slope it takes at a kink of a
+    /// law) may revise that choice, and returns true if it did: the
+    /// integrator then evaluates the Jacobian again before its next
+    /// attempt. The default has nothing to revise.
+    fn newton_failed(&self, _t: f64, _y: &[f64], _z: [&[f64]; 3]) -> bool {
+        false
+    }
+
     /// Writes `df/dy` of the leading states at `(t, y)` into `jac`
     /// (already zeroed, of order `dim - driver_dim`, with this system's
     /// bandwidth).

@@ -19,7 +19,11 @@
 //! cuts it as its rate predicts), so does a singular iteration matrix, a
 //! rejected first step is cut tenfold, the predictive controller's error
 //! is floored at 0.01, and the starting step (when `h_initial` is `None`)
-//! comes from Hairer, Norsett and Wanner's heuristic.
+//! comes from Hairer, Norsett and Wanner's heuristic. Two departures from
+//! RADAU5: a first step whose Newton solve fails is cut tenfold too (see
+//! `StepController::newton_failure_cut`), and a Newton failure with a
+//! Jacobian at the current state lets the system revise that Jacobian
+//! ([`OdeSystem::newton_failed`]) before the retry.
 //!
 //! The integrator's state is kept in parts, each with the decisions about
 //! it: the validated options (`Settings`), the Jacobian and LU reuse
@@ -322,7 +326,7 @@ mod fixed {
     /// The cut of `h` when the iteration matrix is singular.
     pub const SINGULAR_CUT: f64 = 0.5;
     /// The cut of `h` when the very first step (a guessed size) is
-    /// rejected by the error test.
+    /// rejected by the error test or its Newton iteration fails.
     pub const FIRST_REJECTION_CUT: f64 = 0.1;
     /// The floor of the error kept for the predictive controller.
     pub const ERR_ACC_FLOOR: f64 = 1e-2;
@@ -482,6 +486,13 @@ impl JacobianPolicy {
         if !self.current {
             self.wanted = true;
         }
+    }
+
+    /// The system revised its Jacobian at this state (after a Newton
+    /// failure, [`OdeSystem::newton_failed`]): evaluate it again.
+    fn revised(&mut self) {
+        self.current = false;
+        self.wanted = true;
     }
 
     /// A restart across a discontinuity: a fresh Jacobian before the next
@@ -678,6 +689,24 @@ impl StepController {
             fixed::FIRST_REJECTION_CUT * h
         } else {
             h_new
+        }
+    }
+
+    /// The factor on `h` after Newton failed with the proposed `cut`: on
+    /// the very first step of a run or of a restart, whose size was a
+    /// guess, at least tenfold (as RADAU5 cuts a first step that fails the
+    /// error test). A first step too long for Newton is usually too long
+    /// by orders of magnitude (the chain at rest sits on Fv's kink, and
+    /// Newton converges only for `h` near the stiffest segment's time
+    /// scale), and the mild cuts the rate predicts (0.6-0.8) took 6
+    /// attempts at N = 16 and 20 at N = 1024 to get there; a step cut too
+    /// far costs little (the step after the one accepted next may grow
+    /// eightfold).
+    fn newton_failure_cut(&self, cut: f64) -> f64 {
+        if self.first {
+            cut.min(fixed::FIRST_REJECTION_CUT)
+        } else {
+            cut
         }
     }
 
@@ -1226,9 +1255,16 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             if !newton.converged {
                 self.stats.rejected_steps += 1;
                 self.stats.newton_failures += 1;
-                self.h *= newton.h_factor;
+                self.h *= self.controller.newton_failure_cut(newton.h_factor);
                 self.controller.attempt_failed();
                 self.jacobian.attempt_failed();
+                if self.jacobian.current
+                    && self
+                        .sys
+                        .newton_failed(self.t, &self.y, stages(&self.work.z, self.n))
+                {
+                    self.jacobian.revised();
+                }
                 continue;
             }
             let err = self.error_norm(h);
@@ -1721,6 +1757,18 @@ mod tests {
         // Just after a rejection the step does not grow.
         assert_eq!(controller.next_after_acceptance(1e-4, 3e-4, 1.0), 1e-4);
         assert_eq!(controller.rejected(1e-3, 5e-4), 5e-4);
+    }
+
+    #[test]
+    fn step_controller_cuts_a_first_step_whose_newton_fails_tenfold() {
+        let mut controller = StepController::new(&RadauOptions::default());
+        assert_eq!(controller.newton_failure_cut(0.5), 0.1);
+        assert_eq!(controller.newton_failure_cut(0.05), 0.05);
+        controller.accepted(1e-4, 0.5);
+        assert_eq!(controller.newton_failure_cut(0.5), 0.5);
+        // A restart (a breakpoint) is a first step again.
+        controller.restarted();
+        assert_eq!(controller.newton_failure_cut(0.7), 0.1);
     }
 
     #[test]

@@ -11,6 +11,15 @@ use crate::solve::{BandMatrix, DomainError};
 /// Default [`Chain::kink_band`] relative to `|epsdot0|`.
 pub const KINK_BAND_RELATIVE: f64 = 1e-4;
 
+/// How far from the kink a segment's rate must stay at every stage iterate
+/// of a failed Newton solve, relative to its rate at the step's start, to
+/// get its one-sided slope ([`Chain::refine_kink_slopes`]): iterates that
+/// carry it more than halfway to the kink suggest that the step takes it
+/// across. Measured against keeping the side alone (0) and 0.9: 0 cost the
+/// work loop at N = 256, rtol 1e-7, 65 % more right-hand sides (the chain
+/// reverses at t = 0.125 s), 0.9 16 %.
+const KINK_SIDE_MARGIN: f64 = 0.5;
+
 /// Simplified-Newton iterations per step to allow when integrating a
 /// [`Chain`] with Radau IIA (RADAU5's default is 7). A segment that leaves
 /// rest during a step has the slope of one branch of Fv while the Newton
@@ -46,10 +55,23 @@ pub(super) struct KeptSlopes {
     y: Vec<f64>,
     /// `l0`, `kink_band` and the activation level they were computed with.
     parameters: [u64; 3],
-    /// `(dF/d strain, dF/d strain rate)` of each moving segment, the rate
-    /// slope as the Jacobian takes it (the mean of the one-sided slopes
-    /// within the kink band).
-    slopes: Vec<(f64, f64)>,
+    /// The slopes of each moving segment.
+    slopes: Vec<KeptSlope>,
+    /// Whether the slopes were refined after a Newton failure at this
+    /// state ([`Chain::refine_kink_slopes`]): once per state.
+    refined: bool,
+}
+
+/// The force slopes of one moving segment at an accepted state.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct KeptSlope {
+    /// `dF/d strain`.
+    pub d_strain: f64,
+    /// `dF/d strain rate` as the Jacobian takes it: the mean of Fv's
+    /// one-sided slopes within the kink band (until refined), else exact.
+    pub d_rate: f64,
+    /// `dF/d strain rate` of the branch of Fv the segment is on.
+    pub one_sided_d_rate: f64,
 }
 
 impl KeptSlopes {
@@ -60,7 +82,7 @@ impl KeptSlopes {
 
     /// The slopes, if they were computed at exactly (bit for bit) `y` with
     /// these parameters.
-    fn at(&self, y: &[f64], parameters: [u64; 3]) -> Option<&[(f64, f64)]> {
+    fn at(&self, y: &[f64], parameters: [u64; 3]) -> Option<&[KeptSlope]> {
         let same = self.valid
             && self.parameters == parameters
             && self.y.len() == y.len()
@@ -85,7 +107,7 @@ impl Chain {
     ) -> Result<(), DomainError> {
         let mut kept = self.kept.borrow_mut();
         kept.valid = false;
-        kept.slopes.resize(self.moving, (0.0, 0.0));
+        kept.slopes.resize(self.moving, KeptSlope::default());
         let slopes = Some(&mut kept.slopes[..]);
         match (&self.uniform_law, self.uniform_inv_mass) {
             (Some(law), Some(inv_m)) => self.rhs_with(t, y, dy, |_| law, |_| inv_m, slopes),
@@ -98,11 +120,50 @@ impl Chain {
                 slopes,
             ),
         }?;
+        kept.refined = false;
         kept.y.clear();
         kept.y.extend_from_slice(y);
         kept.parameters = KeptSlopes::parameters(self, self.activation_level(y));
         kept.valid = true;
         Ok(())
+    }
+
+    /// After a failed Newton solve from the accepted state `y` (stage
+    /// iterates `y + z[k]`): each moving segment inside the kink band whose
+    /// rate is not zero and stays on its side of the kink at every stage
+    /// iterate, by [`KINK_SIDE_MARGIN`], gets its one-sided slope instead
+    /// of the mean. The mean is
+    /// for segments the step takes across the kink; for one approaching
+    /// rest without crossing (the slow end of an isometric contraction
+    /// with a tendon) it is wrong by 2x, the iterates contract at rate 0.5
+    /// at any step size, and the step control can lock into steps orders
+    /// of magnitude too short. Once per state; whether the Jacobian
+    /// changed.
+    pub(super) fn refine_kink_slopes(&self, y: &[f64], z: [&[f64]; 3]) -> bool {
+        let act = self.activation_level(y);
+        let mut kept = self.kept.borrow_mut();
+        if kept.refined || kept.at(y, KeptSlopes::parameters(self, act)).is_none() {
+            return false;
+        }
+        kept.refined = true;
+        let mut changed = false;
+        for (i, slope) in kept.slopes.iter_mut().enumerate() {
+            let (_, rate) = self.segment_kinematics(y, i);
+            if rate == 0.0 || rate.abs() >= self.kink_band {
+                continue;
+            }
+            // The strain rate is linear in the state: add the increment's.
+            let keeps_side = z.iter().all(|zk| {
+                let ((_, va), (_, vb)) = (Self::point(zk, i), Self::point(zk, i + 1));
+                let stage = rate + (vb - va) / self.l0;
+                stage.signum() == rate.signum() && stage.abs() >= KINK_SIDE_MARGIN * rate.abs()
+            });
+            if keeps_side && slope.d_rate != slope.one_sided_d_rate {
+                slope.d_rate = slope.one_sided_d_rate;
+                changed = true;
+            }
+        }
+        changed
     }
 
     /// The analytic Jacobian, exact wherever Fv is differentiable. At the
@@ -210,7 +271,7 @@ impl Chain {
         let kept = kept.at(y, KeptSlopes::parameters(self, act));
         for i in 0..self.moving {
             let (d_strain, d_rate) = match kept {
-                Some(slopes) => slopes[i],
+                Some(slopes) => (slopes[i].d_strain, slopes[i].d_rate),
                 None => {
                     let (strain, rate) = self.segment_kinematics(y, i);
                     self.check_segment(t, i, strain)?;
@@ -427,6 +488,75 @@ mod tests {
                 assert_eq!(plain, dy);
             }
         }
+    }
+
+    /// After a Newton failure the segments inside the kink band whose rates
+    /// the iterates kept on their side get the one-sided slope (that of a
+    /// chain without a band), those taken across keep the mean; once per
+    /// accepted state, and the next accepted state starts from the mean.
+    #[test]
+    fn a_newton_failure_refines_the_kink_slopes_once_per_state() {
+        let spec = MuscleSpec::new(BASE_MUSCLE, 2.0, 12, 0.6, Fibre::slow(), 0.01).unwrap();
+        let chain = Chain::new(&spec);
+        let (n, m) = (chain.dim(), chain.segments());
+        // Entry (i - 1, i) of da/dv comes from segment i's rate slope alone.
+        let rate_entries = |c: &Chain, y: &[f64]| -> Vec<f64> {
+            let (mut ax, mut av) = (BandMatrix::zeros(m, 1, 1), BandMatrix::zeros(m, 1, 1));
+            c.acceleration_jacobian(0.0, y, &mut ax, &mut av).unwrap();
+            (1..m).map(|i| av.get(i - 1, i)).collect()
+        };
+        let mut seed = 11;
+        let mut y = random_state(&chain, &mut seed, 10.0);
+        // Every segment inside the band, its rate +-0.3 of the band's width.
+        let rate = |i: usize| if i.is_multiple_of(2) { 0.3 } else { -0.3 } * chain.kink_band;
+        let mut v = 0.0;
+        for i in 0..chain.moving {
+            v += rate(i) * chain.l0;
+            y[2 * i + 1] = v;
+        }
+        let mut narrow = Chain::new(&spec);
+        narrow.kink_band = 0.0;
+        let exact = rate_entries(&narrow, &y);
+        let mut dy = vec![0.0; n];
+        chain.rhs_at_accepted(0.0, &y, &mut dy).unwrap();
+        let mean = rate_entries(&chain, &y);
+        assert!(
+            mean.iter().zip(&exact).all(|(a, b)| a != b),
+            "the band takes the mean"
+        );
+        // Iterates that move no rate: every segment one-sided, once.
+        let zero = vec![0.0; n];
+        assert!(chain.newton_failed(0.0, &y, [&zero, &zero, &zero]));
+        assert_eq!(rate_entries(&chain, &y), exact);
+        assert!(!chain.newton_failed(0.0, &y, [&zero, &zero, &zero]));
+        // The next accepted state starts from the mean again; iterates that
+        // take segment 3 across the kink (every point beyond it moved alike)
+        // leave it the mean, and the others one-sided.
+        chain.rhs_at_accepted(0.0, &y, &mut dy).unwrap();
+        assert_eq!(rate_entries(&chain, &y), mean);
+        let mut across = vec![0.0; n];
+        for p in 4..=chain.moving {
+            across[2 * (p - 1) + 1] = -2.0 * rate(3) * chain.l0;
+        }
+        assert!(chain.newton_failed(0.0, &y, [&zero, &across, &zero]));
+        let refined = rate_entries(&chain, &y);
+        for i in 1..m {
+            let want = if i == 3 { mean[i - 1] } else { exact[i - 1] };
+            assert_eq!(refined[i - 1], want, "segment {i}");
+        }
+        // Iterates that move a rate more than halfway to the kink count as
+        // taking it across too.
+        chain.rhs_at_accepted(0.0, &y, &mut dy).unwrap();
+        let mut most = vec![0.0; n];
+        for p in 6..=chain.moving {
+            most[2 * (p - 1) + 1] = -0.6 * rate(5) * chain.l0;
+        }
+        assert!(chain.newton_failed(0.0, &y, [&zero, &zero, &most]));
+        assert_eq!(rate_entries(&chain, &y)[4], mean[4], "segment 5");
+        // A state other than the kept one is not refined.
+        chain.rhs_at_accepted(0.0, &y, &mut dy).unwrap();
+        let other = random_state(&chain, &mut seed, 10.0);
+        assert!(!chain.newton_failed(0.0, &other, [&zero, &zero, &zero]));
     }
 
     /// At the kink of Fv the Jacobian holds the mean of the two one-sided

@@ -406,7 +406,7 @@ impl Chain {
         dy: &mut [f64],
         law: impl Fn(usize) -> &'a SegmentLaw,
         inv_mass: impl Fn(usize) -> f64,
-        mut keep: Option<&mut [(f64, f64)]>,
+        mut keep: Option<&mut [jacobian::KeptSlope]>,
     ) -> Result<(), DomainError> {
         let act = self.activation_level(y);
         let moving = 2 * self.moving;
@@ -426,7 +426,11 @@ impl Chain {
             self.check_segment(t, i, strain)?;
             let (sf, fa) = self.force_and_length_factor(law(i), strain, rate, act);
             if let Some(slopes) = keep.as_deref_mut() {
-                slopes[i] = (sf.d_strain, self.rate_slope(i, &sf, fa, rate, act));
+                slopes[i] = jacobian::KeptSlope {
+                    d_strain: sf.d_strain,
+                    d_rate: self.rate_slope(i, &sf, fa, rate, act),
+                    one_sided_d_rate: sf.d_strain_rate,
+                };
             }
             let force = sf.force;
             // Tension pulls point i towards +x and point i + 1 towards -x.
@@ -492,6 +496,12 @@ impl OdeSystem for Chain {
     /// Jacobian at this state (`jacobian.rs`).
     fn rhs_at_accepted(&self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<(), DomainError> {
         self.rhs_keeping_slopes(t, y, dy)
+    }
+
+    /// The one-sided slope of Fv for the segments near the kink whose
+    /// rates the failed iterates kept on their side of it (`jacobian.rs`).
+    fn newton_failed(&self, _t: f64, y: &[f64], z: [&[f64]; 3]) -> bool {
+        self.refine_kink_slopes(y, z)
     }
 
     /// The analytic Jacobian (`jacobian.rs`), with the mean slope of Fv at
