@@ -102,8 +102,11 @@ pub trait OdeSystem {
     /// states `y + z[k]`. A system whose Jacobian makes a choice at `y`
     /// that the iterates can inform (the slope it takes at a kink of a
     /// law) may revise that choice, and returns true if it did: the
-    /// integrator then evaluates the Jacobian again before its next
-    /// attempt. The default has nothing to revise.
+    /// integrator then evaluates (and factorises) the Jacobian again
+    /// before its next attempt. Each `z[k]` has the system's full length
+    /// (driver states included); after a domain error on the first
+    /// iteration it holds the starting values. The default has nothing to
+    /// revise.
     fn newton_failed(&self, _t: f64, _y: &[f64], _z: [&[f64]; 3]) -> bool {
         false
     }

@@ -20,7 +20,8 @@
 //! rejected first step is cut tenfold, the predictive controller's error
 //! is floored at 0.01, and the starting step (when `h_initial` is `None`)
 //! comes from Hairer, Norsett and Wanner's heuristic. Two departures from
-//! RADAU5: a first step whose Newton solve fails is cut tenfold too (see
+//! RADAU5's Newton handling: a first step whose Newton solve fails is cut
+//! tenfold too (see
 //! `StepController::newton_failure_cut`), and a Newton failure with a
 //! Jacobian at the current state lets the system revise that Jacobian
 //! ([`OdeSystem::newton_failed`]) before the retry.

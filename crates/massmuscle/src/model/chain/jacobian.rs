@@ -16,8 +16,8 @@ pub const KINK_BAND_RELATIVE: f64 = 1e-4;
 /// get its one-sided slope ([`Chain::refine_kink_slopes`]): iterates that
 /// carry it more than halfway to the kink suggest that the step takes it
 /// across. Measured against keeping the side alone (0) and 0.9: 0 cost the
-/// work loop at N = 256, rtol 1e-7, 65 % more right-hand sides (the chain
-/// reverses at t = 0.125 s), 0.9 16 %.
+/// work loop at N = 256, rtol 1e-7, 65 % more right-hand sides than 0.5
+/// (the chain reverses at t = 0.125 s), 0.9 16 % more.
 const KINK_SIDE_MARGIN: f64 = 0.5;
 
 /// Simplified-Newton iterations per step to allow when integrating a
@@ -42,7 +42,10 @@ pub const NEWTON_ITERATIONS_UNDER_LENGTH_CONTROL: usize = 15;
 /// it has just computed, so the Jacobian
 /// takes the slopes from here instead of evaluating Otten's curve, Fv and
 /// Fp (two `powf` and two `exp` per segment) a second time: the same
-/// function of the same arguments, so the same bits. The slopes depend on
+/// function of the same arguments, so the same bits (until a Newton
+/// failure refines them, [`Chain::refine_kink_slopes`]: from then until the
+/// next accepted state the Jacobian at this state differs from a fresh
+/// chain's, by the one-sided slopes it took). The slopes depend on
 /// the state (segments between moving masses), never on `t`, and on the
 /// chain's public `l0`, `kink_band` and activation: those are part of the
 /// key too, so that a caller who changes one between the two evaluations
@@ -132,13 +135,17 @@ impl Chain {
     /// iterates `y + z[k]`): each moving segment inside the kink band whose
     /// rate is not zero and stays on its side of the kink at every stage
     /// iterate, by [`KINK_SIDE_MARGIN`], gets its one-sided slope instead
-    /// of the mean. The mean is
-    /// for segments the step takes across the kink; for one approaching
-    /// rest without crossing (the slow end of an isometric contraction
-    /// with a tendon) it is wrong by 2x, the iterates contract at rate 0.5
-    /// at any step size, and the step control can lock into steps orders
-    /// of magnitude too short. Once per state; whether the Jacobian
-    /// changed.
+    /// of the mean. The mean is right for segments the step takes across
+    /// the kink; for one approaching rest without crossing (the slow end
+    /// of an isometric contraction with a tendon) it is 2x the shortening
+    /// branch's slope (0.67x the lengthening branch's), the iterates
+    /// contract at rate 0.5 at any step size, and the step control can
+    /// lock into steps orders of magnitude too short. Once per accepted
+    /// state, and only at the state the slopes were kept at (not after a
+    /// rewind, until the next acceptance); the driven last segment of a
+    /// length-controlled chain keeps the mean. A refined Jacobian may be
+    /// reused on later steps, like any other, until Newton's rate asks for
+    /// a new one. Returns whether the Jacobian changed.
     pub(super) fn refine_kink_slopes(&self, y: &[f64], z: [&[f64]; 3]) -> bool {
         let act = self.activation_level(y);
         let mut kept = self.kept.borrow_mut();
@@ -175,7 +182,9 @@ impl Chain {
     /// the kink, and simplified Newton then diverges: with one-sided slopes
     /// the Figure S1 muscle at N = 256 needs 416 Newton failures over
     /// [0, 0.02] s at rtol 1e-8, with the mean 15 (same accuracy; it only
-    /// changes the iteration matrix, not the equations).
+    /// changes the iteration matrix, not the equations). After a Newton
+    /// failure, segments the failed iterates kept on their side of the
+    /// kink get the one-sided slope ([`Chain::refine_kink_slopes`]).
     #[inline]
     pub(super) fn banded_jacobian(
         &self,
@@ -507,8 +516,9 @@ mod tests {
         };
         let mut seed = 11;
         let mut y = random_state(&chain, &mut seed, 10.0);
-        // Every segment inside the band, its rate +-0.3 of the band's width.
-        let rate = |i: usize| if i.is_multiple_of(2) { 0.3 } else { -0.3 } * chain.kink_band;
+        // Every segment inside the band, its rate +-0.3 of the band's
+        // half-width.
+        let rate = |i: usize| (if i.is_multiple_of(2) { 0.3 } else { -0.3 }) * chain.kink_band;
         let mut v = 0.0;
         for i in 0..chain.moving {
             v += rate(i) * chain.l0;
@@ -544,6 +554,10 @@ mod tests {
             let want = if i == 3 { mean[i - 1] } else { exact[i - 1] };
             assert_eq!(refined[i - 1], want, "segment {i}");
         }
+        // Once per state: iterates that would now refine segment 3 too
+        // change nothing.
+        assert!(!chain.newton_failed(0.0, &y, [&zero, &zero, &zero]));
+        assert_eq!(rate_entries(&chain, &y), refined);
         // Iterates that move a rate more than halfway to the kink count as
         // taking it across too.
         chain.rhs_at_accepted(0.0, &y, &mut dy).unwrap();
@@ -553,10 +567,12 @@ mod tests {
         }
         assert!(chain.newton_failed(0.0, &y, [&zero, &zero, &most]));
         assert_eq!(rate_entries(&chain, &y)[4], mean[4], "segment 5");
-        // A state other than the kept one is not refined.
+        // A state other than the kept one (by one ulp) is not refined.
         chain.rhs_at_accepted(0.0, &y, &mut dy).unwrap();
-        let other = random_state(&chain, &mut seed, 10.0);
+        let mut other = y.clone();
+        other[2 * 7 + 1] = f64::from_bits(other[2 * 7 + 1].to_bits() + 1);
         assert!(!chain.newton_failed(0.0, &other, [&zero, &zero, &zero]));
+        assert!(chain.newton_failed(0.0, &y, [&zero, &zero, &zero]));
     }
 
     /// At the kink of Fv the Jacobian holds the mean of the two one-sided

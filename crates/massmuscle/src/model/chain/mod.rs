@@ -103,7 +103,8 @@ pub struct Chain {
     pub end: EndCondition,
     /// Half-width of the band around the Fv kink, in s^-1, inside which the
     /// Jacobian uses the mean of the two one-sided slopes (see
-    /// [`Chain::jacobian`](OdeSystem::jacobian)).
+    /// [`Chain::jacobian`](OdeSystem::jacobian); after a Newton failure,
+    /// the one-sided slope where the iterates stayed on their side).
     pub kink_band: f64,
     /// Integrate the work terms as quadratures (see [`work`]).
     pub energy_accounting: bool,
@@ -505,7 +506,7 @@ impl OdeSystem for Chain {
     }
 
     /// The analytic Jacobian (`jacobian.rs`), with the mean slope of Fv at
-    /// and near its kink.
+    /// and near its kink (refined after a Newton failure).
     fn jacobian(&self, t: f64, y: &[f64], jac: &mut BandMatrix<f64>) -> Result<(), DomainError> {
         self.banded_jacobian(t, y, jac)
     }
