@@ -21,10 +21,9 @@
 //! is floored at 0.01, and the starting step (when `h_initial` is `None`)
 //! comes from Hairer, Norsett and Wanner's heuristic. Two departures from
 //! RADAU5's Newton handling: a first step whose Newton solve fails is cut
-//! tenfold too (see
-//! `StepController::newton_failure_cut`), and a Newton failure with a
-//! Jacobian at the current state lets the system revise that Jacobian
-//! ([`OdeSystem::newton_failed`]) before the retry.
+//! tenfold too (see `StepController::newton_failure_cut`), and a Newton
+//! failure with a Jacobian at the current state lets the system revise
+//! that Jacobian ([`OdeSystem::newton_failed`]) before the retry.
 //!
 //! The integrator's state is kept in parts, each with the decisions about
 //! it: the validated options (`Settings`), the Jacobian and LU reuse

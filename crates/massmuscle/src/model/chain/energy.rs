@@ -24,7 +24,7 @@ impl Chain {
             } else {
                 self.point_at(t, y, i + 1)
             };
-            let (strain, rate) = ((b.0 - a.0 - l0) / l0, (b.1 - a.1) / l0);
+            let (strain, rate) = Self::strain_and_rate(b.0 - a.0, b.1 - a.1, l0);
             a = b;
             if strain <= -1.0 {
                 continue; // never in an accepted state: the rhs rejects it

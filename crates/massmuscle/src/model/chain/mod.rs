@@ -248,13 +248,22 @@ impl Chain {
         }
     }
 
+    /// Strain and strain rate of a segment from its length `dx` and the
+    /// rate `dv` at which it grows: the one formula every caller uses (so
+    /// that the energy, the Jacobian and the right-hand side see the same
+    /// bits).
+    #[inline(always)]
+    pub(crate) fn strain_and_rate(dx: f64, dv: f64, l0: f64) -> (f64, f64) {
+        ((dx - l0) / l0, dv / l0)
+    }
+
     /// Strain and strain rate of any segment `i` (0-based: between points
     /// i and i + 1) at time `t`.
     #[inline]
     pub fn segment_state(&self, t: f64, y: &[f64], i: usize) -> (f64, f64) {
         let (xa, va) = self.point_at(t, y, i);
         let (xb, vb) = self.point_at(t, y, i + 1);
-        ((xb - xa - self.l0) / self.l0, (vb - va) / self.l0)
+        Self::strain_and_rate(xb - xa, vb - va, self.l0)
     }
 
     /// Strain and strain rate of segment `i` whose both ends are in the
@@ -263,7 +272,7 @@ impl Chain {
     pub fn segment_kinematics(&self, y: &[f64], i: usize) -> (f64, f64) {
         let (xa, va) = Self::point(y, i);
         let (xb, vb) = Self::point(y, i + 1);
-        ((xb - xa - self.l0) / self.l0, (vb - va) / self.l0)
+        Self::strain_and_rate(xb - xa, vb - va, self.l0)
     }
 
     /// Force of segment `i` at a strain (> -1), strain rate and activation.
@@ -423,7 +432,7 @@ impl Chain {
         for (i, b) in ym.chunks_exact(2).enumerate() {
             let ((xa, va), (xb, vb)) = (a, (b[0], b[1]));
             a = (xb, vb);
-            let (strain, rate) = ((xb - xa - l0) / l0, (vb - va) / l0);
+            let (strain, rate) = Self::strain_and_rate(xb - xa, vb - va, l0);
             self.check_segment(t, i, strain)?;
             let (sf, fa) = self.force_and_length_factor(law(i), strain, rate, act);
             if let Some(slopes) = keep.as_deref_mut() {
