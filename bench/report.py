@@ -257,12 +257,14 @@ if t64 and t1024:
 for r in records:
     if r["tool"] == "study":
         lines.append(f"- full default study (`massmuscle study --jobs {r['jobs']}`): {r['wall']:.2f} s"
-                     + (f" (target < 4 s: {'met' if r['wall'] < 4 else 'NOT met'})" if r["jobs"] == 2 else ""))
+                     # Issue 26: under 3 s (issue 13 asked 4).
+                     + (f" (target < 3 s: {'met' if r['wall'] < 3 else 'NOT met'})" if r["jobs"] == 2 else ""))
     if r["tool"] == "study" and r["jobs"] == 1:
         est = next((x for x in records if x["tool"] == "cvode-study-estimate"), None)
         integ = f", {est['integrations'] / r['wall']:.0f} integrations/s" if est else ""
         lines.append(f"- sweep throughput at N = 16 (the study's 900 simulations with --jobs 1): "
-                     f"{900 / r['wall']:.0f} simulations/s per core{integ}")
+                     f"{900 / r['wall']:.0f} simulations/s per core{integ} "
+                     f"(target >= 200: {'met' if 900 / r['wall'] >= 200 else 'NOT met'})")
     if r["tool"] == "cvode-study-estimate":
         lines.append(f"- the same study with CVODE ({r['method']}, estimate from {r['sample_points']} sampled "
                      f"simulation I runs x {r['integrations']:.0f} integrations): about "

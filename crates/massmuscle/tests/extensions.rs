@@ -64,8 +64,17 @@ const RECORDED_LIBM: u64 = 0xb284_544f_7111_3eff;
 /// Accuracy is judged by `tests/converged.rs` against the converged table;
 /// a solver change that moves results updates this checksum in the same
 /// commit, saying which columns moved and by how much.
-/// Last moved by the first step's tenfold cut after a Newton failure and
-/// the refined kink slopes after one (`solve::radau5`,
+/// Last moved by simulation II's scan on sign runs (`protocol::prestretch`,
+/// issue 26): Brent's method starts from a sign run's residual at a
+/// bracket end, so simulation II's rows moved within the root's tolerance
+/// (prestretch by at most 4.8e-11 absolute, peak rates and ratios 5.3e-11,
+/// `length_at_peak` 8.8e-11, `t_peak` 2.0e-10 relative), simulation I's
+/// not at all, the same statuses and messages; the worst error per column
+/// against the converged table is unchanged to three digits.
+/// Lines 2.. have sha256
+/// 2c6ecffd965afbec3fed0cb89e40b042ee0cfcf68482f088d2fc2fd785eddb6c.
+/// Before that, moved by the first step's tenfold cut after a Newton
+/// failure and the refined kink slopes after one (`solve::radau5`,
 /// `Chain::refine_kink_slopes`, issue 26): against the table before, peak
 /// rates and ratios moved by at most 7.6e-7 relative (simulation II;
 /// simulation I 5.4e-8), `t_peak` 1.2e-5, `length_at_peak` 2.7e-6,
@@ -74,8 +83,8 @@ const RECORDED_LIBM: u64 = 0xb284_544f_7111_3eff;
 /// 3.40e-8, ratio II 5.66e-7 -> 4.66e-7, `t_peak` I 8.0e-6 -> 9.4e-6, II
 /// 4.6e-6 -> 9.9e-6, `length_at_peak` I 2.1e-6 -> 1.4e-6, II 3.1e-7 ->
 /// 2.5e-7, prestretch 2.0e-7 -> 1.7e-7, all within budget.
-/// Lines 2.. have sha256
-/// 16649bf0e7012cf665a68b5375a4220b225ecff76a7ea75fdf7439e9ac4a24ec (before:
+/// (lines 2.. sha256
+/// 16649bf0e7012cf665a68b5375a4220b225ecff76a7ea75fdf7439e9ac4a24ec; before:
 /// d0acb554d598af65203686fa17f1ed7e48c35566ebe0aab566f2c8909c28479c from the
 /// curves' own `exp`, `ln` and `x^w`, `model::fastmath`, which moved every
 /// column by at most 9.6e-12 relative;
@@ -113,13 +122,13 @@ fn the_study_table_is_bit_for_bit_what_it_was() {
     let old_header = header.replace("prestretch_used", "prestretch");
     assert_eq!(
         fnv1a(format!("{old_header}\n{rows}").as_bytes()),
-        0x6b10_2c7c_534e_d627,
+        0xcf68_ba96_3f0a_b4b4,
         "study.csv changed: a deliberate solver change must say so and update this checksum"
     );
-    assert_eq!(fnv1a(rest.as_bytes()), 0x9a6f_4909_7ec3_6a65);
+    assert_eq!(fnv1a(rest.as_bytes()), 0x040a_d87a_9771_e68a);
     // Without the simulation II notes, the numbers and every other byte
     // are those of the solver of issue 26 (the first-step cut, the refined
-    // kink slopes).
+    // kink slopes) with the scan on sign runs.
     let note = |line: &str| -> String {
         let Some(k) = line.find("peak strain rate above the unloaded maximum") else {
             return line.to_string();
@@ -135,7 +144,7 @@ fn the_study_table_is_bit_for_bit_what_it_was() {
     assert_eq!(rows.matches("unloaded maximum").count(), 119);
     assert_eq!(
         fnv1a(format!("{old_header}\n{}\n", stripped.join("\n")).as_bytes()),
-        0xddc9_5d5d_fd35_3873
+        0x86ce_6981_af0b_5c22
     );
 }
 

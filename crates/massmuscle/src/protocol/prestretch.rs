@@ -20,6 +20,23 @@
 //! same values as one that runs `eps = 0` in full first: one integration
 //! fewer in most searches (a muscle that lengthens first, under a load
 //! above its force, gets no proof and the full run).
+//!
+//! **The scan judges most points by a sign run.** The scan compares signs
+//! only; Brent's method needs values, and the answer is always an exact
+//! run (the plan's tolerances). So each scan point is first run at rtol
+//! [`SIGN_RTOL`] (atol scaled alike: about 0.4 of the cost), and that
+//! run's residual stands in for the exact one only when its sign is
+//! certain: an interior peak, `|r| >` [`SIGN_BOUND`] (ten times the
+//! largest difference from the exact residual seen over the study's grid),
+//! the peak [`SIGN_CLEARANCE`] clear of the strain limit, and no velocity
+//! minimum passed inside one of its long steps (`passes_a_minimum`);
+//! otherwise the point is run exactly. The decisions are then those of
+//! an all-exact scan (every one, over the study's grid); the values
+//! Brent's method starts from at the bracket's ends may be a sign run's,
+//! so a root moves within its tolerance (1e-10). Not with a `t_end` (the
+//! peak is then the deepest of several minima, which a sign run may rank
+//! differently), nor when the plan's rtol is within a factor 10 of
+//! [`SIGN_RTOL`].
 
 use super::contraction::Ended;
 use super::isotonic::STOP_RULE_KEYS;
@@ -31,8 +48,9 @@ use super::{
 use crate::config::keys::range_error;
 use crate::config::{PrestretchSetting, PrestretchWord, SimulationConfig, SimulationPlan};
 use crate::error::{ConfigError, SimulationError};
+use crate::model::Chain;
 use crate::solve::events::brent_root;
-use crate::solve::{RunContext, SolverStats};
+use crate::solve::{RunContext, SolverStats, Trajectory};
 
 /// Largest prestretch searched.
 pub const PRESTRETCH_MAX: f64 = 0.5;
@@ -45,6 +63,24 @@ pub const PRESTRETCH_TOLERANCE: f64 = 1e-10;
 /// `m = max(this, 100 rtol)`, well above the integration error of `L`
 /// (near-balanced loads put peaks 1e-12 L0 of shortening after `L0`).
 const BELOW_OPTIMAL: f64 = 1e-9;
+/// Relative tolerance of the scan's sign runs (atol scaled alike): 0.39 of
+/// the right-hand sides of an exact run at the default 1e-8, over the
+/// study's scan points.
+pub const SIGN_RTOL: f64 = 1e-5;
+/// A sign run decides the scan only if `|r|` (L/L0) exceeds this: the
+/// trusted sign runs of the study's grid (9946 of 11 250 points, every
+/// scan point of every muscle) were within 1.0e-3 of the exact residual
+/// (`sign_runs_over_the_study_grid_by_hand`). Nearer the root the point
+/// is run exactly.
+pub const SIGN_BOUND: f64 = 0.01;
+/// ... and only if its peak came at least this far (strain) above the
+/// strain limit, which an exact run might meet first (at rtol 1e-4, three
+/// sign runs peaked 2.5e-4..1.1e-3 above it where the exact run met it).
+pub const SIGN_CLEARANCE: f64 = 0.01;
+/// Sign runs are used when the plan's rtol is at least this much tighter
+/// than [`SIGN_RTOL`]; otherwise they would save little and every run is
+/// exact.
+const SIGN_GAIN: f64 = 10.0;
 
 /// Simulation II: from a uniform prestretch, given or found automatically.
 #[derive(Debug, Clone, Copy)]
@@ -108,23 +144,30 @@ impl Protocol for Prestretch {
     }
 }
 
-/// One full run of the search.
+/// One run of the search.
 struct Run {
     strain: f64,
     /// `None`: no interior peak.
     residual: Option<f64>,
+    /// Whether the run had the plan's tolerances; a sign run (the scan's,
+    /// at [`SIGN_RTOL`]) is kept only when its residual's sign is certain,
+    /// and never answers.
+    exact: bool,
     /// Kept when no trajectory is wanted: the answer is always one of the
-    /// runs (a scan point, Brent's last iterate or the closest point), so
-    /// the final run is looked up, not repeated (the same bits: a run is
-    /// deterministic). Taken by [`Search::contraction`].
+    /// exact runs (a scan point, Brent's last iterate or the closest
+    /// point), so the final run is looked up, not repeated (the same bits:
+    /// a run is deterministic). Taken by [`Search::contraction`].
     contraction: Option<Contraction>,
 }
 
 struct Search<'a> {
     plan: &'a SimulationPlan,
+    /// The plan at the sign runs' tolerances; `None` when the plan's own
+    /// are no tighter (every run is then exact).
+    sign_plan: Option<SimulationPlan>,
     stats: SolverStats,
     integrations: usize,
-    /// Every full run, in the order a scan that runs `eps = 0` first
+    /// Every kept run, in the order a scan that runs `eps = 0` first
     /// evaluates them (for the closest point, the first of equals).
     runs: Vec<Run>,
     /// The caller's context (the answer carries the trajectory if it
@@ -133,31 +176,75 @@ struct Search<'a> {
     quiet: RunContext,
 }
 
-impl Search<'_> {
-    /// Residual at `strain`, or `None` if that run has no interior peak.
-    fn residual(&mut self, strain: f64) -> Result<Option<f64>, SimulationError> {
-        let c = contraction_from_strain(self.plan, strain, &self.quiet)?;
-        Ok(self.keep(strain, c))
+impl<'a> Search<'a> {
+    fn new(plan: &'a SimulationPlan, ctx: &'a RunContext) -> Self {
+        Search {
+            plan,
+            sign_plan: sign_plan(plan),
+            stats: SolverStats::default(),
+            integrations: 0,
+            runs: Vec::new(),
+            ctx,
+            quiet: ctx.without_recording(),
+        }
     }
 
-    /// Records the full run `c` from `strain` and returns its residual.
-    fn keep(&mut self, strain: f64, c: Contraction) -> Option<f64> {
-        self.stats.accumulate(&c.stats);
-        self.integrations += 1;
-        let r = (c.peak.interior && c.peak.velocity < 0.0)
-            .then(|| c.peak.length / self.plan.muscle.optimal_length - 1.0);
-        let run = Run {
+    /// Residual at `strain` from an exact run, or `None` if that run has no
+    /// interior peak.
+    fn residual(&mut self, strain: f64) -> Result<Option<f64>, SimulationError> {
+        let run = self.exact_run(strain)?;
+        let r = run.residual;
+        self.push(run);
+        Ok(r)
+    }
+
+    /// The scan's residual at `strain`: a sign run's when its sign is
+    /// certain (an interior peak clear of the strain limit, `|r|` above
+    /// [`SIGN_BOUND`]), else the exact run's. The scan only compares signs,
+    /// so it takes the decisions of an all-exact scan (module docs).
+    fn scan_residual(&mut self, strain: f64) -> Result<Option<f64>, SimulationError> {
+        if let Some(sign_plan) = &self.sign_plan {
+            let c = sign_run(sign_plan, strain, &self.quiet)?;
+            self.count(&c.stats);
+            if let Some(r) = certain_residual(self.plan, &c) {
+                self.push(Run {
+                    strain,
+                    residual: Some(r),
+                    exact: false,
+                    contraction: None,
+                });
+                return Ok(Some(r));
+            }
+        }
+        self.residual(strain)
+    }
+
+    /// An exact run from `strain`, counted.
+    fn exact_run(&mut self, strain: f64) -> Result<Run, SimulationError> {
+        let c = contraction_from_strain(self.plan, strain, &self.quiet)?;
+        self.count(&c.stats);
+        Ok(Run {
             strain,
-            residual: r,
+            residual: residual_of(self.plan, &c),
+            exact: true,
             contraction: (!self.ctx.record).then_some(c),
-        };
-        if strain == 0.0 {
+        })
+    }
+
+    /// Counts one integration: the counters describe the work of the search.
+    fn count(&mut self, stats: &SolverStats) {
+        self.stats.accumulate(stats);
+        self.integrations += 1;
+    }
+
+    /// Keeps `run` in scan order.
+    fn push(&mut self, run: Run) {
+        if run.strain == 0.0 {
             // Run late (see the module docs), but first in the order.
             self.runs.insert(0, run);
         } else {
             self.runs.push(run);
         }
-        r
     }
 
     /// The residual at `eps = 0`, run once when first asked for.
@@ -182,24 +269,48 @@ impl Search<'_> {
         let floor = self.plan.muscle.optimal_length * (1.0 - margin);
         match contraction_above(self.plan, 0.0, &self.quiet, Some(floor))? {
             Ended::BelowFloor(stats) => {
-                // Counted: the counters describe the work of the search.
-                self.stats.accumulate(&stats);
-                self.integrations += 1;
+                self.count(&stats);
                 Ok(true)
             }
             Ended::Contraction(c) => {
-                self.keep(0.0, *c);
+                self.count(&c.stats);
+                self.push(Run {
+                    strain: 0.0,
+                    residual: residual_of(self.plan, &c),
+                    exact: true,
+                    contraction: (!self.ctx.record).then_some(*c),
+                });
                 Ok(false)
             }
         }
     }
 
     /// The closest interior result, `(|residual|, strain)`: the first of
-    /// equals in scan order. Needs `eps = 0` too.
+    /// equals in scan order, among exact runs. Needs `eps = 0` too. A sign
+    /// run's `|r|` is within its bound of the exact one, so every sign run
+    /// that could be closer than the best bound so far is run exactly
+    /// first (in place, keeping the order); the rest cannot be closest.
     fn closest(&mut self) -> Result<Option<(f64, f64)>, SimulationError> {
         self.residual_at_zero()?;
+        let bound = SIGN_BOUND;
+        loop {
+            let best_upper = self
+                .runs
+                .iter()
+                .filter_map(|run| {
+                    let slack = if run.exact { 0.0 } else { bound };
+                    run.residual.map(|r| r.abs() + slack)
+                })
+                .fold(f64::INFINITY, f64::min);
+            let contender = self.runs.iter().position(|run| {
+                !run.exact && run.residual.is_some_and(|r| r.abs() - bound <= best_upper)
+            });
+            let Some(i) = contender else { break };
+            let strain = self.runs[i].strain;
+            self.runs[i] = self.exact_run(strain)?;
+        }
         let mut best: Option<(f64, f64)> = None;
-        for run in &self.runs {
+        for run in self.runs.iter().filter(|run| run.exact) {
             if let Some(r) = run.residual {
                 if best.is_none_or(|(b, _)| r.abs() < b) {
                     best = Some((r.abs(), run.strain));
@@ -209,24 +320,131 @@ impl Search<'_> {
         Ok(best)
     }
 
-    /// The answer's contraction from `strain`: looked up among the runs of
-    /// the search when it kept one, else run (recorded if wanted). A run
-    /// repeated only to record its trajectory is not counted again, so the
-    /// solver counts describe the search and are the same with or without a
-    /// trajectory (the CLI's `--json` and Python's `simulate` agree).
+    /// The answer's contraction from `strain`: looked up among the exact
+    /// runs of the search when it kept one, else run (recorded if wanted).
+    /// A run repeated only to record its trajectory is not counted again,
+    /// so the solver counts describe the search and are the same with or
+    /// without a trajectory (the CLI's `--json` and Python's `simulate`
+    /// agree).
     fn contraction(&mut self, strain: f64) -> Result<Contraction, SimulationError> {
-        let earlier = self.runs.iter_mut().find(|run| run.strain == strain);
+        let earlier = self
+            .runs
+            .iter_mut()
+            .find(|run| run.exact && run.strain == strain);
         let searched = earlier.is_some();
         if let Some(c) = earlier.and_then(|run| run.contraction.take()) {
             return Ok(c);
         }
         let c = contraction_from_strain(self.plan, strain, self.ctx)?;
         if !searched {
-            self.stats.accumulate(&c.stats);
-            self.integrations += 1;
+            self.count(&c.stats);
         }
         Ok(c)
     }
+}
+
+/// The residual `L(t_peak)/L0 - 1` of a run, `None` without an interior
+/// shortening peak.
+fn residual_of(plan: &SimulationPlan, c: &Contraction) -> Option<f64> {
+    (c.peak.interior && c.peak.velocity < 0.0)
+        .then(|| c.peak.length / plan.muscle.optimal_length - 1.0)
+}
+
+/// A sign run from `strain`: `sign_plan`'s run, recorded at its step ends
+/// (no energy terms, which cost and are not needed) for
+/// [`passes_a_minimum`].
+fn sign_run(
+    sign_plan: &SimulationPlan,
+    strain: f64,
+    ctx: &RunContext,
+) -> Result<Contraction, SimulationError> {
+    let mut chain = Chain::new(&sign_plan.muscle);
+    chain.energy_accounting = false;
+    let y0 = chain.uniform_state(strain);
+    let recording = RunContext {
+        record: true,
+        t_eval: None,
+        cancel: ctx.cancel.clone(),
+    };
+    contraction::run_contraction_above(
+        &chain,
+        &y0,
+        &sign_plan.solver,
+        &sign_plan.stop,
+        sign_plan.muscle.fibre.epsdot0,
+        &recording,
+        None,
+    )
+    .map(Ended::without_floor)
+}
+
+/// A sign run's residual if the exact run's is sure to have its sign: an
+/// interior peak at least [`SIGN_CLEARANCE`] above the strain limit, with
+/// `|r| >` [`SIGN_BOUND`] and no velocity minimum passed inside a step
+/// before it. A sign run without an interior peak decides nothing: it
+/// meets the strain limit with the velocity all but flat (the free end's
+/// acceleration a thousandth of its largest, at the study's points), so an
+/// exact run may peak just before.
+fn certain_residual(plan: &SimulationPlan, c: &Contraction) -> Option<f64> {
+    let chain = Chain::new(&plan.muscle);
+    let lowest = chain.min_strain(c.t_final, &c.y_final).0;
+    let clear = lowest - plan.stop.strain_limit >= SIGN_CLEARANCE;
+    let missed = c
+        .trajectory
+        .as_ref()
+        .is_none_or(|tr| passes_a_minimum(&chain, tr));
+    residual_of(plan, c).filter(|r| clear && !missed && r.abs() > SIGN_BOUND)
+}
+
+/// Whether some step of `tr` passes a minimum of the free end's velocity
+/// between its ends: the event loop sees only the sign of the
+/// acceleration at step ends, so a dip within one long step goes unseen
+/// (a sign run at 1e-5 stepped over the first peak of a slow 1 g muscle
+/// prestretched 0.3, found a later one, and put `r` at 0.19 for 0.28). On
+/// each step the velocity's cubic Hermite interpolant (from the end
+/// velocities and accelerations) is checked for an acceleration that goes
+/// from negative to positive inside the step.
+fn passes_a_minimum(chain: &Chain, tr: &Trajectory) -> bool {
+    let v = chain.mechanical_dim() - 1;
+    let sample = |k: usize| {
+        let (y, dydt) = (&tr.y[k * tr.dim..], &tr.dydt[k * tr.dim..]);
+        (tr.t[k], y[v], dydt[v])
+    };
+    (1..tr.t.len()).any(|k| {
+        let ((t0, v0, a0), (t1, v1, a1)) = (sample(k - 1), sample(k));
+        let h = t1 - t0;
+        if h <= 0.0 {
+            return false;
+        }
+        // The interpolant's derivative, a0 (1 - s) + a1 s + c s (1 - s),
+        // has the mean (v1 - v0) / h over the step.
+        let c = 6.0 * ((v1 - v0) / h - 0.5 * (a0 + a1));
+        let accel = |s: f64| a0 * (1.0 - s) + a1 * s + c * s * (1.0 - s);
+        let mut seen_negative = a0 < 0.0;
+        (1..HERMITE_SAMPLES).any(|j| {
+            let a = accel(j as f64 / HERMITE_SAMPLES as f64);
+            let turns = seen_negative && a > 0.0;
+            seen_negative |= a < 0.0;
+            turns
+        })
+    })
+}
+
+/// Points per step at which [`passes_a_minimum`] evaluates the quadratic.
+const HERMITE_SAMPLES: usize = 32;
+
+/// `plan` at the sign runs' tolerances: rtol [`SIGN_RTOL`], atol scaled by
+/// the same factor; `None` if the plan's rtol is not [`SIGN_GAIN`] times
+/// tighter, or with a `t_end` (whose peak is the deepest of several
+/// minima: a sign run may pick another).
+fn sign_plan(plan: &SimulationPlan) -> Option<SimulationPlan> {
+    let worth_it = plan.solver.rtol * SIGN_GAIN <= SIGN_RTOL;
+    (worth_it && plan.stop.t_end.is_none()).then(|| {
+        let mut p = plan.clone();
+        p.solver.atol *= SIGN_RTOL / plan.solver.rtol;
+        p.solver.rtol = SIGN_RTOL;
+        p
+    })
 }
 
 /// Runs simulation II with the prestretch found automatically.
@@ -234,14 +452,7 @@ pub fn auto_prestretch(
     plan: &SimulationPlan,
     ctx: &RunContext,
 ) -> Result<Outcome, SimulationError> {
-    let mut search = Search {
-        plan,
-        stats: SolverStats::default(),
-        integrations: 0,
-        runs: Vec::new(),
-        ctx,
-        quiet: ctx.without_recording(),
-    };
+    let mut search = Search::new(plan, ctx);
     // `None`: r(0) proved negative but not run in full (module docs), so
     // the first pair decides nothing unless r(0.02) >= 0.
     let mut prev: (f64, Option<Option<f64>>) = if search.zero_is_negative()? {
@@ -253,7 +464,7 @@ pub fn auto_prestretch(
     let mut root = None;
     for k in 1..=steps {
         let strain = k as f64 * SCAN_STEP;
-        let r = search.residual(strain)?;
+        let r = search.scan_residual(strain)?;
         if prev.1.is_none() && r.is_some_and(|rb| rb >= 0.0 || rb.is_nan()) {
             prev.1 = Some(search.residual_at_zero()?);
         }
@@ -385,11 +596,15 @@ mod tests {
         }
     }
 
-    /// The search that proves `r(0) < 0` instead of running it finds the
-    /// plain search's prestretch, bit for bit: a root below the first scan
-    /// step (the 1 g muscle), a root further up, an unreachable optimum,
-    /// and a muscle under a load above its force, which lengthens first
-    /// (no proof: `eps = 0` is run in full).
+    /// The search (`r(0) < 0` proved instead of run, the scan on sign
+    /// runs) finds the plain search's prestretch: a root below the first
+    /// scan step (the 1 g muscle), a root further up, an unreachable
+    /// optimum, and a muscle under a load above its force, which lengthens
+    /// first (no proof: `eps = 0` is run in full). Brent's method starts
+    /// from the sign runs' residuals at the bracket's ends, so a root
+    /// moves within its tolerance; the closest point of an unreachable
+    /// optimum, an exact run, is the same bit for bit. The answer is always
+    /// an exact run: its metrics are those of a plain run from its strain.
     #[test]
     fn the_search_finds_what_the_plain_scan_finds() {
         for (p, proved) in [
@@ -401,17 +616,114 @@ mod tests {
             let o = auto_prestretch(&p, &RunContext::default()).unwrap();
             let m = o.shortening().unwrap();
             let (strain, reachable) = plain_search(&p);
-            assert_eq!(m.prestretch, Some(strain), "{:?}", p.muscle.fibre);
+            let found = m.prestretch.unwrap();
             assert_eq!(m.status != Status::Unreachable, reachable);
-            let mut search = Search {
-                plan: &p,
-                stats: SolverStats::default(),
-                integrations: 0,
-                runs: Vec::new(),
-                ctx: &RunContext::default(),
-                quiet: RunContext::default(),
-            };
+            if reachable {
+                assert!(
+                    (found - strain).abs() <= 2.0 * PRESTRETCH_TOLERANCE,
+                    "{:?}: {found} against {strain}",
+                    p.muscle.fibre
+                );
+            } else {
+                assert_eq!(found, strain);
+            }
+            let plain = contraction_from_strain(&p, found, &RunContext::default()).unwrap();
+            assert_eq!(m.t_peak, plain.peak.t);
+            let ctx = RunContext::default();
+            let mut search = Search::new(&p, &ctx);
             assert_eq!(search.zero_is_negative().unwrap(), proved);
         }
+    }
+
+    /// Every sign run the scan trusts has the exact run's sign, with its
+    /// residual within half of [`SIGN_BOUND`] of the exact one (a margin
+    /// the bound keeps; the study's points showed at most 0.21 of it),
+    /// over the scan points of muscles with roots low and high, with an
+    /// unreachable optimum and with peaks near the strain limit (fast
+    /// fibres from scale 16 on).
+    #[test]
+    fn trusted_sign_runs_have_the_exact_sign() {
+        let mut trusted = 0;
+        for p in [
+            plan("slow", 1.0, 0.2, 0.01),
+            plan("slow", 20.0, 0.5, 0.01),
+            plan("fast", 10.0, 0.6, 0.01),
+            plan("fast", 18.0, 1.0, 0.01),
+            plan("fast", 25.0, 0.2, 0.01),
+        ] {
+            let sign = sign_plan(&p).expect("the default rtol is tight enough for sign runs");
+            let ctx = RunContext::default();
+            for k in 1..=25 {
+                let strain = k as f64 * SCAN_STEP;
+                let loose = sign_run(&sign, strain, &ctx).unwrap();
+                let Some(r) = certain_residual(&p, &loose) else {
+                    continue;
+                };
+                trusted += 1;
+                let exact = contraction_from_strain(&p, strain, &ctx).unwrap();
+                let e = residual_of(&p, &exact).expect("an exact interior peak");
+                assert!(
+                    e.signum() == r.signum() && (e - r).abs() < 0.5 * SIGN_BOUND,
+                    "{:?} scale {} at {strain}: sign run {r}, exact {e}",
+                    p.muscle.fibre,
+                    p.muscle.scale
+                );
+            }
+        }
+        assert!(trusted > 40, "only {trusted} sign runs trusted");
+    }
+
+    /// Sign runs are used only when they save work and decide the same:
+    /// not at a loose plan rtol, not with a `t_end`.
+    #[test]
+    fn sign_runs_only_where_they_pay_and_decide_alike() {
+        let mut p = plan("slow", 1.0, 0.2, 0.01);
+        let sign = sign_plan(&p).unwrap();
+        assert_eq!(sign.solver.rtol, SIGN_RTOL);
+        assert!(
+            (sign.solver.atol / sign.solver.rtol - p.solver.atol / p.solver.rtol).abs() < 1e-12
+        );
+        p.solver.rtol = 0.5 * SIGN_RTOL;
+        assert!(sign_plan(&p).is_none());
+        p.solver.rtol = 1e-8;
+        p.stop.t_end = Some(0.1);
+        assert!(sign_plan(&p).is_none());
+    }
+
+    /// [`trusted_sign_runs_have_the_exact_sign`] over every scan point of
+    /// the study's grid (both fibres, activations 0.2..1, scales 1..25,
+    /// 11 250 points, about a minute): the worst error of a trusted sign
+    /// run and how many were trusted, printed for docs/performance.md.
+    #[test]
+    #[ignore = "by hand: cargo test --release -p massmuscle --lib sign_runs_over_the_study_grid_by_hand -- --ignored --nocapture"]
+    fn sign_runs_over_the_study_grid_by_hand() {
+        let (mut trusted, mut points, mut worst) = (0, 0, 0.0_f64);
+        for fibre in ["slow", "fast"] {
+            for a in 2..=10 {
+                for scale in 1..=25 {
+                    let p = plan(fibre, scale as f64, a as f64 / 10.0, 0.01);
+                    let sign = sign_plan(&p).unwrap();
+                    let ctx = RunContext::default();
+                    for k in 1..=25 {
+                        let strain = k as f64 * SCAN_STEP;
+                        points += 1;
+                        let loose = sign_run(&sign, strain, &ctx).unwrap();
+                        let Some(r) = certain_residual(&p, &loose) else {
+                            continue;
+                        };
+                        trusted += 1;
+                        let exact = contraction_from_strain(&p, strain, &ctx).unwrap();
+                        let e = residual_of(&p, &exact);
+                        assert!(
+                            e.is_some_and(|e| e.signum() == r.signum()),
+                            "{fibre} a {a} scale {scale} at {strain}: sign run {r}, exact {e:?}"
+                        );
+                        worst = worst.max((e.unwrap() - r).abs());
+                    }
+                }
+            }
+        }
+        println!("{trusted} of {points} sign runs trusted; worst error {worst:.3e}");
+        assert!(worst < 0.5 * SIGN_BOUND);
     }
 }
