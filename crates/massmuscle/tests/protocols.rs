@@ -66,6 +66,37 @@ fn the_slow_end_of_an_isometric_contraction_with_a_tendon_takes_no_tiny_steps() 
     }
 }
 
+/// The first velocity peak of a slow muscle (activation 0.7, scale 2)
+/// prestretched 0.42 is shallow and early (0.61 ms): at the default rtol a
+/// step carried the free end's acceleration across zero and back, and the
+/// run reported a later, deeper minimum (2.45 ms) until the event loop
+/// checked inside steps. The peak is the one a run at rtol 1e-12 finds,
+/// from rtol 1e-7 to 1e-9 (at 1e-6 the run still reports the later one:
+/// the first is too shallow for that tolerance).
+#[test]
+fn a_shallow_first_velocity_peak_inside_one_step_is_found() {
+    let base = "fibre = \"slow\"\nactivation = 0.7\nscale = 2\nprotocol = \"prestretch\"\nprestretch = 0.42\n";
+    let peak = |extra: &str| {
+        let o = run(&format!("{base}{extra}"), false);
+        match o.metrics {
+            Metrics::Shortening(m) => (m.t_peak, m.length_at_peak),
+            other => panic!("{other:?}"),
+        }
+    };
+    let (t_ref, l_ref) = peak("rtol = 1e-12\natol = 1e-14\n");
+    assert!(
+        (t_ref - 6.0565e-4).abs() < 1e-7,
+        "reference peak at {t_ref}"
+    );
+    for (rtol, atol) in [(1e-7, 1e-9), (1e-8, 1e-10), (1e-9, 1e-11)] {
+        let (t, l) = peak(&format!("rtol = {rtol:e}\natol = {atol:e}\n"));
+        assert!(
+            (t - t_ref).abs() < 1e-3 * t_ref && (l - l_ref).abs() < 1e-3,
+            "rtol {rtol:e}: peak at {t} s, L/L0 {l}, against {t_ref} s, {l_ref}"
+        );
+    }
+}
+
 #[test]
 fn isometric_uniform_chain_does_not_move_and_holds_the_static_force() {
     for (e0, q) in [(0.0, 1.0), (0.1, 0.4), (-0.15, 0.7)] {

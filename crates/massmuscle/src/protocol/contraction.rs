@@ -132,6 +132,9 @@ pub fn events(stop: &StopRules) -> Vec<EventSpec> {
         terminal: stop_at_first_peak,
         accept: Some(Box::new(|chain, _, y| chain.end_velocity(y) < 0.0)),
         solver_derivative: true,
+        // Long steps can pass a shallow first peak unseen (a slow muscle,
+        // activation 0.7, scale 2, prestretched 0.42, rtol 1e-8).
+        check_inside: true,
     }];
     if stop_at_first_peak {
         let strain_limit = stop.strain_limit;
@@ -142,6 +145,7 @@ pub fn events(stop: &StopRules) -> Vec<EventSpec> {
             terminal: true,
             accept: None,
             solver_derivative: false,
+            check_inside: false,
         });
     }
     events
@@ -207,6 +211,7 @@ pub(crate) fn run_contraction_above(
             direction: Direction::Falling,
             terminal: true,
             accept: None,
+            check_inside: false,
         });
     }
     let name_of = |k: usize| specs.get(k).map(|spec| spec.name);

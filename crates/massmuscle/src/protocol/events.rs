@@ -39,6 +39,9 @@ pub struct EventSpec {
     /// compute the same function from `y` when given `None`: the dense
     /// output and the perturbed chains have no solver derivative.
     pub solver_derivative: bool,
+    /// Whether a step whose ends show no crossing is checked inside too
+    /// ([`crate::solve::Event::check_inside`]).
+    pub check_inside: bool,
 }
 
 /// The name of the free end's velocity peak (simulations I and II).
@@ -70,6 +73,7 @@ impl EventSpec {
             accept: self.accept.as_ref().map(|accept| {
                 Box::new(move |t, y: &[f64]| accept(chain, t, y)) as RootCondition<'a>
             }),
+            check_inside: self.check_inside,
         }
     }
 }

@@ -114,6 +114,7 @@ fn rise_times(
             direction: Direction::Rising,
             terminal: Some(k) == highest,
             accept: None,
+            check_inside: false,
         })
         .collect();
     let mut found: Vec<Option<f64>> = vec![None; levels.len()];

@@ -126,6 +126,7 @@ pub fn events() -> Vec<EventSpec> {
         terminal: false,
         accept: None,
         solver_derivative: false,
+        check_inside: false,
     }]
 }
 

@@ -40,7 +40,17 @@ pub struct Event<'a> {
     /// crossing is ignored): e.g. a velocity minimum counts as the
     /// shortening peak only while the muscle shortens.
     pub accept: Option<RootCondition<'a>>,
+    /// Whether a step whose ends show no crossing is also checked at
+    /// [`INSIDE_CHECKS`] points of its dense output: a long step can carry
+    /// `g` across zero and back, and an extremum of a smooth quantity (the
+    /// free end's first velocity peak) would go unseen.
+    pub check_inside: bool,
 }
+
+/// Interior points (equally spaced) at which an event with
+/// [`Event::check_inside`] is evaluated on a step whose ends show no
+/// crossing.
+pub const INSIDE_CHECKS: usize = 3;
 
 pub use super::trajectory::Trajectory;
 
@@ -406,28 +416,37 @@ fn first_crossing<S: OdeSystem>(
     let time_tol = 4.0 * f64::EPSILON * t1.max(1e-300);
     let mut first: Option<(f64, usize)> = None;
     for (k, e) in events.iter().enumerate() {
-        let (ga, gb) = (watch.g_prev[k], g_now[k]);
-        let rising = ga < 0.0 && gb >= 0.0;
-        let falling = ga > 0.0 && gb <= 0.0;
-        let crossed = match e.direction {
-            Direction::Rising => rising,
-            Direction::Falling => falling,
-            Direction::Either => match watch.blocked[k] {
-                Some(Direction::Rising) => falling,
-                Some(Direction::Falling) => rising,
-                _ => rising || falling,
-            },
+        let crosses = |ga: f64, gb: f64| {
+            let rising = ga < 0.0 && gb >= 0.0;
+            let falling = ga > 0.0 && gb <= 0.0;
+            match e.direction {
+                Direction::Rising => rising,
+                Direction::Falling => falling,
+                Direction::Either => match watch.blocked[k] {
+                    Some(Direction::Rising) => falling,
+                    Some(Direction::Falling) => rising,
+                    _ => rising || falling,
+                },
+            }
         };
-        if !crossed {
+        let (ga, gb) = (watch.g_prev[k], g_now[k]);
+        let bracket = if crosses(ga, gb) {
+            Some((t0, t1, ga, gb))
+        } else if e.check_inside {
+            crossing_inside(e, ode, buf, (t0, ga), (t1, gb), crosses)
+        } else {
+            None
+        };
+        let Some((ta, tb, ga, gb)) = bracket else {
             continue;
-        }
+        };
         let t_root = brent_root(
             |t| {
                 ode.dense_output(t, buf);
                 (e.g)(t, buf, None)
             },
-            t0,
-            t1,
+            ta,
+            tb,
             ga,
             gb,
             time_tol,
@@ -444,6 +463,35 @@ fn first_crossing<S: OdeSystem>(
         }
     }
     first
+}
+
+/// The first part `(ta, tb, g(ta), g(tb))` of a step from `start` to `end`
+/// (each `(t, g)`), split at [`INSIDE_CHECKS`] points of the dense output,
+/// across which `g` `crosses`; `None` if none is.
+fn crossing_inside<S: OdeSystem>(
+    e: &Event<'_>,
+    ode: &Radau5<'_, S>,
+    buf: &mut [f64],
+    start: (f64, f64),
+    end: (f64, f64),
+    crosses: impl Fn(f64, f64) -> bool,
+) -> Option<(f64, f64, f64, f64)> {
+    let h = end.0 - start.0;
+    let mut a = start;
+    for j in 1..=INSIDE_CHECKS + 1 {
+        let b = if j > INSIDE_CHECKS {
+            end
+        } else {
+            let t = start.0 + h * j as f64 / (INSIDE_CHECKS + 1) as f64;
+            ode.dense_output(t, buf);
+            (t, (e.g)(t, buf, None))
+        };
+        if crosses(a.1, b.1) {
+            return Some((a.0, b.0, a.1, b.1));
+        }
+        a = b;
+    }
+    None
 }
 
 /// Carries on past the end `t` of a piece (not the final time): across a
