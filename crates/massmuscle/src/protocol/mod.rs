@@ -200,8 +200,8 @@ pub struct Outcome {
     /// Solver counters, summed over every integration the protocol ran.
     pub stats: SolverStats,
     /// Integrations run (more than one for an automatic prestretch, whose
-    /// count and `stats` include the short run that proves `r(0) < 0`; see
-    /// `protocol::prestretch`).
+    /// count and `stats` include the short run that proves `r(0) < 0` and
+    /// the scan's sign runs at rtol 1e-5; see `protocol::prestretch`).
     pub integrations: usize,
     /// The solution of the reported integration, if asked for.
     pub trajectory: Option<Trajectory>,

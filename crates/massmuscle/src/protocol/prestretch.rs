@@ -50,7 +50,7 @@ use crate::config::{PrestretchSetting, PrestretchWord, SimulationConfig, Simulat
 use crate::error::{ConfigError, SimulationError};
 use crate::model::Chain;
 use crate::solve::events::brent_root;
-use crate::solve::{RunContext, SolverStats, Trajectory};
+use crate::solve::{RunContext, SolverError, SolverStats, Trajectory};
 
 /// Largest prestretch searched.
 pub const PRESTRETCH_MAX: f64 = 0.5;
@@ -199,12 +199,20 @@ impl<'a> Search<'a> {
     }
 
     /// The scan's residual at `strain`: a sign run's when its sign is
-    /// certain (an interior peak clear of the strain limit, `|r|` above
-    /// [`SIGN_BOUND`]), else the exact run's. The scan only compares signs,
-    /// so it takes the decisions of an all-exact scan (module docs).
+    /// certain ([`certain_residual`]: an interior peak clear of the strain
+    /// limit, `|r|` above [`SIGN_BOUND`], no velocity minimum passed inside
+    /// a step), else the exact run's. The scan only compares signs, so it
+    /// takes the decisions of an all-exact scan (module docs). A sign run
+    /// that fails (a looser tolerance can meet a step-size or step-count
+    /// limit the exact run does not) decides nothing either; only a
+    /// cancellation ends the search.
     fn scan_residual(&mut self, strain: f64) -> Result<Option<f64>, SimulationError> {
         if let Some(sign_plan) = &self.sign_plan {
-            let c = sign_run(sign_plan, strain, &self.quiet)?;
+            let c = match sign_run(sign_plan, strain, &self.quiet) {
+                Ok(c) => c,
+                Err(e) if matches!(e.cause, SolverError::Cancelled { .. }) => return Err(e),
+                Err(_) => return self.residual(strain),
+            };
             self.count(&c.stats);
             if let Some(r) = certain_residual(self.plan, &c) {
                 self.push(Run {
@@ -397,19 +405,23 @@ fn certain_residual(plan: &SimulationPlan, c: &Contraction) -> Option<f64> {
 }
 
 /// Whether some step of `tr` passes a minimum of the free end's velocity
-/// between its ends: the event loop sees only the sign of the
-/// acceleration at step ends, so a dip within one long step goes unseen
-/// (a sign run at 1e-5 stepped over the first peak of a slow 1 g muscle
-/// prestretched 0.3, found a later one, and put `r` at 0.19 for 0.28). On
-/// each step the velocity's cubic Hermite interpolant (from the end
-/// velocities and accelerations) is checked for an acceleration that goes
-/// from negative to positive inside the step.
+/// between its ends: the event loop looks for the acceleration's sign
+/// change at step ends and at three points inside
+/// ([`crate::solve::Event::check_inside`]), and a dip within one long
+/// step of a sign run can still go unseen (before those points were
+/// checked, a sign run at 1e-5 stepped over the first peak of a slow 1 g
+/// muscle prestretched 0.3, found a later one, and put `r` at 0.19 for
+/// 0.28). On each step the velocity's cubic Hermite interpolant (from the
+/// end velocities and accelerations) is checked for an acceleration that
+/// goes from negative to positive inside the step, or at its end on every
+/// step but the last (which ends on the located peak).
 fn passes_a_minimum(chain: &Chain, tr: &Trajectory) -> bool {
     let v = chain.mechanical_dim() - 1;
     let sample = |k: usize| {
         let (y, dydt) = (&tr.y[k * tr.dim..], &tr.dydt[k * tr.dim..]);
         (tr.t[k], y[v], dydt[v])
     };
+    let last = tr.t.len().saturating_sub(1);
     (1..tr.t.len()).any(|k| {
         let ((t0, v0, a0), (t1, v1, a1)) = (sample(k - 1), sample(k));
         let h = t1 - t0;
@@ -421,7 +433,12 @@ fn passes_a_minimum(chain: &Chain, tr: &Trajectory) -> bool {
         let c = 6.0 * ((v1 - v0) / h - 0.5 * (a0 + a1));
         let accel = |s: f64| a0 * (1.0 - s) + a1 * s + c * s * (1.0 - s);
         let mut seen_negative = a0 < 0.0;
-        (1..HERMITE_SAMPLES).any(|j| {
+        let upto = if k == last {
+            HERMITE_SAMPLES - 1
+        } else {
+            HERMITE_SAMPLES
+        };
+        (1..=upto).any(|j| {
             let a = accel(j as f64 / HERMITE_SAMPLES as f64);
             let turns = seen_negative && a > 0.0;
             seen_negative |= a < 0.0;
@@ -430,7 +447,8 @@ fn passes_a_minimum(chain: &Chain, tr: &Trajectory) -> bool {
     })
 }
 
-/// Points per step at which [`passes_a_minimum`] evaluates the quadratic.
+/// Parts of a step at whose ends [`passes_a_minimum`] evaluates the
+/// quadratic (the step's start is its known end value).
 const HERMITE_SAMPLES: usize = 32;
 
 /// `plan` at the sign runs' tolerances: rtol [`SIGN_RTOL`], atol scaled by
@@ -540,9 +558,11 @@ mod tests {
 
     /// The search as first written: every scan point from `eps = 0` run in
     /// full, the first sign change refined, else the closest point.
-    fn plain_search(p: &SimulationPlan) -> (f64, bool) {
+    fn plain_search(p: &SimulationPlan) -> (f64, bool, usize) {
+        let rhs = std::cell::Cell::new(0);
         let residual = |e: f64| {
             let c = contraction_from_strain(p, e, &RunContext::default()).unwrap();
+            rhs.set(rhs.get() + c.stats.rhs_evals);
             (c.peak.interior && c.peak.velocity < 0.0)
                 .then(|| c.peak.length / p.muscle.optimal_length - 1.0)
         };
@@ -578,7 +598,7 @@ mod tests {
             }
         }
         match root {
-            Some(e) if e > 0.0 => (e, true),
+            Some(e) if e > 0.0 => (e, true, rhs.get()),
             _ => {
                 let mut best: Option<(f64, f64)> = None;
                 for &(e, r) in &seen {
@@ -591,6 +611,7 @@ mod tests {
                 (
                     best.map_or(PRESTRETCH_MAX, |(_, e)| e.max(SCAN_STEP)),
                     false,
+                    rhs.get(),
                 )
             }
         }
@@ -607,6 +628,7 @@ mod tests {
     /// an exact run: its metrics are those of a plain run from its strain.
     #[test]
     fn the_search_finds_what_the_plain_scan_finds() {
+        let (mut rhs, mut plain_rhs) = (0, 0);
         for (p, proved) in [
             (plan("slow", 1.0, 0.2, 0.01), true),
             (plan("fast", 10.0, 0.6, 0.01), true),
@@ -615,7 +637,8 @@ mod tests {
         ] {
             let o = auto_prestretch(&p, &RunContext::default()).unwrap();
             let m = o.shortening().unwrap();
-            let (strain, reachable) = plain_search(&p);
+            let (strain, reachable, plain_work) = plain_search(&p);
+            (rhs, plain_rhs) = (rhs + o.stats.rhs_evals, plain_rhs + plain_work);
             let found = m.prestretch.unwrap();
             assert_eq!(m.status != Status::Unreachable, reachable);
             if reachable {
@@ -633,11 +656,17 @@ mod tests {
             let mut search = Search::new(&p, &ctx);
             assert_eq!(search.zero_is_negative().unwrap(), proved);
         }
+        // The sign runs did the scan's work (2b5897b's all-exact scan took
+        // no fewer right-hand sides than the plain one).
+        assert!(
+            2 * rhs < plain_rhs,
+            "{rhs} right-hand sides against {plain_rhs}"
+        );
     }
 
     /// Every sign run the scan trusts has the exact run's sign, with its
     /// residual within half of [`SIGN_BOUND`] of the exact one (a margin
-    /// the bound keeps; the study's points showed at most 0.21 of it),
+    /// the bound keeps; the study's grid showed at most 0.10 of it),
     /// over the scan points of muscles with roots low and high, with an
     /// unreachable optimum and with peaks near the strain limit (fast
     /// fibres from scale 16 on).
@@ -650,6 +679,8 @@ mod tests {
             plan("fast", 10.0, 0.6, 0.01),
             plan("fast", 18.0, 1.0, 0.01),
             plan("fast", 25.0, 0.2, 0.01),
+            // Its first peak at 0.42 is shallow (tests/protocols.rs).
+            plan("slow", 2.0, 0.7, 0.01),
         ] {
             let sign = sign_plan(&p).expect("the default rtol is tight enough for sign runs");
             let ctx = RunContext::default();

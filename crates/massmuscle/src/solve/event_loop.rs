@@ -40,16 +40,16 @@ pub struct Event<'a> {
     /// crossing is ignored): e.g. a velocity minimum counts as the
     /// shortening peak only while the muscle shortens.
     pub accept: Option<RootCondition<'a>>,
-    /// Whether a step whose ends show no crossing is also checked at
-    /// [`INSIDE_CHECKS`] points of its dense output: a long step can carry
-    /// `g` across zero and back, and an extremum of a smooth quantity (the
-    /// free end's first velocity peak) would go unseen.
+    /// Whether each step is also checked at [`INSIDE_CHECKS`] points of its
+    /// dense output, the first crossing taken: a long step can carry `g`
+    /// across zero and back (an extremum of a smooth quantity, the free
+    /// end's first velocity peak, would go unseen) or across it three
+    /// times (Brent's method on the whole step may find a later root).
     pub check_inside: bool,
 }
 
 /// Interior points (equally spaced) at which an event with
-/// [`Event::check_inside`] is evaluated on a step whose ends show no
-/// crossing.
+/// [`Event::check_inside`] is evaluated on every step.
 pub const INSIDE_CHECKS: usize = 3;
 
 pub use super::trajectory::Trajectory;
@@ -201,12 +201,11 @@ pub fn run_events_observed<S: OdeSystem + Piecewise, O: StepObserver<S>>(
         // The events in it: the earliest accepted crossing, landed on.
         let g_now = evaluate_at_step_end(events, &ode);
         let first = first_crossing(events, &watch, &g_now, &ode, &mut buf);
-        let crossed_rising = first.map(|(_, k)| watch.g_prev[k] < 0.0);
         watch.step_taken(g_now);
-        if let Some((t_event, k)) = first {
+        if let Some((t_event, k, crossed_rising)) = first {
             land(&mut ode, t_event, &mut traj, sys, t_eval, observer)
                 .map_err(|e| fail(e, ode.t(), ode.y(), &mut traj))?;
-            watch.landed(events, k, crossed_rising == Some(true), &ode);
+            watch.landed(events, k, crossed_rising, &ode);
             on_event(k, ode.t(), ode.y());
             if events[k].terminal {
                 return Ok(finish(ode, LoopEnd::Event(k), traj, reached.at));
@@ -402,19 +401,19 @@ impl Watch {
     }
 }
 
-/// The earliest accepted crossing `(t, event index)` in the last step of
-/// `ode`, located by Brent's method on its dense output; `g_now` are the
-/// event functions at its end, `buf` a state-sized scratch.
+/// The earliest accepted crossing `(t, event index, crossed rising)` in the
+/// last step of `ode`, located by Brent's method on its dense output;
+/// `g_now` are the event functions at its end, `buf` a state-sized scratch.
 fn first_crossing<S: OdeSystem>(
     events: &[Event<'_>],
     watch: &Watch,
     g_now: &[f64],
     ode: &Radau5<'_, S>,
     buf: &mut [f64],
-) -> Option<(f64, usize)> {
+) -> Option<(f64, usize, bool)> {
     let (t0, t1) = (ode.t_prev(), ode.t());
     let time_tol = 4.0 * f64::EPSILON * t1.max(1e-300);
-    let mut first: Option<(f64, usize)> = None;
+    let mut first: Option<(f64, usize, bool)> = None;
     for (k, e) in events.iter().enumerate() {
         let crosses = |ga: f64, gb: f64| {
             let rising = ga < 0.0 && gb >= 0.0;
@@ -430,68 +429,69 @@ fn first_crossing<S: OdeSystem>(
             }
         };
         let (ga, gb) = (watch.g_prev[k], g_now[k]);
-        let bracket = if crosses(ga, gb) {
-            Some((t0, t1, ga, gb))
-        } else if e.check_inside {
-            crossing_inside(e, ode, buf, (t0, ga), (t1, gb), crosses)
+        // The step's parts in order: the whole step, or for an event
+        // checked inside, its parts between the interior points (the first
+        // crossing may sit before a later one the ends also show).
+        let parts = if e.check_inside {
+            split_step(e, ode, buf, (t0, ga), (t1, gb))
         } else {
-            None
+            let mut whole = [(0.0, 0.0); INSIDE_CHECKS + 2];
+            whole[0] = (t0, ga);
+            whole[1] = (t1, gb);
+            whole[2..].fill((t1, gb));
+            whole
         };
-        let Some((ta, tb, ga, gb)) = bracket else {
-            continue;
-        };
-        let t_root = brent_root(
-            |t| {
-                ode.dense_output(t, buf);
-                (e.g)(t, buf, None)
-            },
-            ta,
-            tb,
-            ga,
-            gb,
-            time_tol,
-            200,
-        );
-        if let Some(accept) = &e.accept {
-            ode.dense_output(t_root, buf);
-            if !accept(t_root, buf) {
+        for pair in parts.windows(2) {
+            let ((ta, ga), (tb, gb)) = (pair[0], pair[1]);
+            if ta >= tb || !crosses(ga, gb) {
                 continue;
             }
-        }
-        if first.is_none_or(|(t, _)| t_root < t) {
-            first = Some((t_root, k));
+            let t_root = brent_root(
+                |t| {
+                    ode.dense_output(t, buf);
+                    (e.g)(t, buf, None)
+                },
+                ta,
+                tb,
+                ga,
+                gb,
+                time_tol,
+                200,
+            );
+            if let Some(accept) = &e.accept {
+                ode.dense_output(t_root, buf);
+                if !accept(t_root, buf) {
+                    // A rejected root: a later part may hold an accepted one.
+                    continue;
+                }
+            }
+            if first.is_none_or(|(t, _, _)| t_root < t) {
+                first = Some((t_root, k, ga < 0.0));
+            }
+            break;
         }
     }
     first
 }
 
-/// The first part `(ta, tb, g(ta), g(tb))` of a step from `start` to `end`
-/// (each `(t, g)`), split at [`INSIDE_CHECKS`] points of the dense output,
-/// across which `g` `crosses`; `None` if none is.
-fn crossing_inside<S: OdeSystem>(
+/// A step from `start` to `end` (each `(t, g)`) with `g` on its dense
+/// output at [`INSIDE_CHECKS`] equally spaced points between, in order.
+fn split_step<S: OdeSystem>(
     e: &Event<'_>,
     ode: &Radau5<'_, S>,
     buf: &mut [f64],
     start: (f64, f64),
     end: (f64, f64),
-    crosses: impl Fn(f64, f64) -> bool,
-) -> Option<(f64, f64, f64, f64)> {
+) -> [(f64, f64); INSIDE_CHECKS + 2] {
+    let mut parts = [end; INSIDE_CHECKS + 2];
+    parts[0] = start;
     let h = end.0 - start.0;
-    let mut a = start;
-    for j in 1..=INSIDE_CHECKS + 1 {
-        let b = if j > INSIDE_CHECKS {
-            end
-        } else {
-            let t = start.0 + h * j as f64 / (INSIDE_CHECKS + 1) as f64;
-            ode.dense_output(t, buf);
-            (t, (e.g)(t, buf, None))
-        };
-        if crosses(a.1, b.1) {
-            return Some((a.0, b.0, a.1, b.1));
-        }
-        a = b;
+    for (j, part) in parts.iter_mut().enumerate().take(INSIDE_CHECKS + 1).skip(1) {
+        let t = start.0 + h * j as f64 / (INSIDE_CHECKS + 1) as f64;
+        ode.dense_output(t, buf);
+        *part = (t, (e.g)(t, buf, None));
     }
-    None
+    parts
 }
 
 /// Carries on past the end `t` of a piece (not the final time): across a
