@@ -44,7 +44,8 @@ pub struct Event<'a> {
     /// dense output, the first crossing taken: a long step can carry `g`
     /// across zero and back (an extremum of a smooth quantity, the free
     /// end's first velocity peak, would go unseen) or across it three
-    /// times (Brent's method on the whole step may find a later root).
+    /// times (Brent's method on the whole step may find a later root). A
+    /// step with one sign change only is searched whole, as without.
     pub check_inside: bool,
 }
 
@@ -432,13 +433,23 @@ fn first_crossing<S: OdeSystem>(
         // The step's parts in order: the whole step, or for an event
         // checked inside, its parts between the interior points (the first
         // crossing may sit before a later one the ends also show).
+        // A step whose ends cross and whose interior shows that one sign
+        // change only is searched whole (the located root as without the
+        // check, bit for bit).
+        let mut whole = [(t1, gb); INSIDE_CHECKS + 2];
+        whole[0] = (t0, ga);
         let parts = if e.check_inside {
-            split_step(e, ode, buf, (t0, ga), (t1, gb))
+            let parts = split_step(e, ode, buf, (t0, ga), (t1, gb));
+            let changes = parts
+                .windows(2)
+                .filter(|p| (p[0].1 < 0.0) != (p[1].1 < 0.0))
+                .count();
+            if changes == 1 && crosses(ga, gb) {
+                whole
+            } else {
+                parts
+            }
         } else {
-            let mut whole = [(0.0, 0.0); INSIDE_CHECKS + 2];
-            whole[0] = (t0, ga);
-            whole[1] = (t1, gb);
-            whole[2..].fill((t1, gb));
             whole
         };
         for pair in parts.windows(2) {
@@ -657,4 +668,93 @@ fn land<S: OdeSystem + Piecewise, O: StepObserver<S>>(
     }
     ode.set_t_bound(bound);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::{BandMatrix, Bandwidth, DomainError};
+
+    /// `y' = 1`: Radau IIA is exact, so one step of length 1 from `y = 0`
+    /// is accepted whole.
+    struct Ramp;
+
+    impl OdeSystem for Ramp {
+        fn dim(&self) -> usize {
+            1
+        }
+        fn bandwidth(&self) -> Bandwidth {
+            Bandwidth { lower: 0, upper: 0 }
+        }
+        fn rhs(&self, _: f64, _: &[f64], dy: &mut [f64]) -> Result<(), DomainError> {
+            dy[0] = 1.0;
+            Ok(())
+        }
+        fn jacobian(
+            &self,
+            _: f64,
+            _: &[f64],
+            jac: &mut BandMatrix<f64>,
+        ) -> Result<(), DomainError> {
+            jac.set(0, 0, 0.0);
+            Ok(())
+        }
+    }
+
+    impl Piecewise for Ramp {
+        fn next_breakpoint(&self, _: f64) -> Option<f64> {
+            None
+        }
+        fn enter_piece(&self, _: f64) {}
+        fn input(&self, _: f64) -> f64 {
+            0.0
+        }
+    }
+
+    /// The first accepted rising crossing of `g` (terminal) on [0, 1], taken
+    /// in one step, and the steps taken.
+    fn located(g: fn(f64) -> f64, check_inside: bool, accept_above: f64) -> (Option<f64>, usize) {
+        let events = [Event {
+            g: Box::new(move |_, y, _| g(y[0])),
+            direction: Direction::Rising,
+            terminal: true,
+            accept: Some(Box::new(move |_, y| y[0] > accept_above)),
+            check_inside,
+        }];
+        let opts = RadauOptions {
+            rtol: 1e-6,
+            atol: vec![1e-8],
+            h_initial: Some(1.0),
+            ..Default::default()
+        };
+        let mut found = None;
+        let run = run_events(
+            &Ramp,
+            &[0.0],
+            1.0,
+            opts,
+            LoopPlan::new(&events, &[], &RunContext::default()),
+            |_, t, _| found = Some(t),
+        )
+        .unwrap_or_else(|_| panic!("the run failed"));
+        (found, run.stats.steps)
+    }
+
+    /// A dip of `g` below zero inside the one step (from 0.45 to 0.55),
+    /// which its ends do not show, is found only with the interior checks.
+    /// With rising crossings at 0.1, 0.5 and 0.9 (`-cos(5 pi y)`, falling
+    /// ones between), the ends cross too: the first is taken, and where the
+    /// condition rejects it, a later part's.
+    #[test]
+    fn crossings_inside_one_step_are_found_in_order() {
+        let dip = |y: f64| (y - 0.5) * (y - 0.5) - 0.0025;
+        assert_eq!(located(dip, false, 0.0), (None, 1));
+        let (t, _) = located(dip, true, 0.0);
+        assert!(t.is_some_and(|t| (t - 0.55).abs() < 1e-9), "{t:?}");
+        let waves = |y: f64| -(5.0 * std::f64::consts::PI * y).cos();
+        let (t, _) = located(waves, true, 0.0);
+        assert!(t.is_some_and(|t| (t - 0.1).abs() < 1e-9), "{t:?}");
+        let (t, _) = located(waves, true, 0.6);
+        assert!(t.is_some_and(|t| (t - 0.9).abs() < 1e-9), "{t:?}");
+    }
 }
