@@ -432,10 +432,10 @@ fn first_crossing<S: OdeSystem>(
         let (ga, gb) = (watch.g_prev[k], g_now[k]);
         // The step's parts in order: the whole step, or for an event
         // checked inside, its parts between the interior points (the first
-        // crossing may sit before a later one the ends also show).
-        // A step whose ends cross and whose interior shows that one sign
-        // change only is searched whole (the located root as without the
-        // check, bit for bit).
+        // crossing may sit before a later one the ends also show). A step
+        // whose ends cross and whose interior shows no other sign change is
+        // searched whole: the root located as without the check, bit for
+        // bit.
         let mut whole = [(t1, gb); INSIDE_CHECKS + 2];
         whole[0] = (t0, ga);
         let parts = if e.check_inside {
