@@ -199,7 +199,7 @@ impl<'a> Search<'a> {
     }
 
     /// The scan's residual at `strain`: a sign run's when its sign is
-    /// certain ([`certain_residual`]: an interior peak clear of the strain
+    /// certain ([`sign_run`]: an interior peak clear of the strain
     /// limit, `|r|` above [`SIGN_BOUND`], no velocity minimum passed inside
     /// a step), else the exact run's. The scan only compares signs, so it
     /// takes the decisions of an all-exact scan (module docs). A sign run
@@ -208,13 +208,13 @@ impl<'a> Search<'a> {
     /// cancellation ends the search.
     fn scan_residual(&mut self, strain: f64) -> Result<Option<f64>, SimulationError> {
         if let Some(sign_plan) = &self.sign_plan {
-            let c = match sign_run(sign_plan, strain, &self.quiet) {
-                Ok(c) => c,
+            let (stats, certain) = match sign_run(self.plan, sign_plan, strain, &self.quiet) {
+                Ok(run) => run,
                 Err(e) if matches!(e.cause, SolverError::Cancelled { .. }) => return Err(e),
                 Err(_) => return self.residual(strain),
             };
-            self.count(&c.stats);
-            if let Some(r) = certain_residual(self.plan, &c) {
+            self.count(&stats);
+            if let Some(r) = certain {
                 self.push(Run {
                     strain,
                     residual: Some(r),
@@ -300,18 +300,20 @@ impl<'a> Search<'a> {
     /// first (in place, keeping the order); the rest cannot be closest.
     fn closest(&mut self) -> Result<Option<(f64, f64)>, SimulationError> {
         self.residual_at_zero()?;
-        let bound = SIGN_BOUND;
         loop {
             let best_upper = self
                 .runs
                 .iter()
                 .filter_map(|run| {
-                    let slack = if run.exact { 0.0 } else { bound };
+                    let slack = if run.exact { 0.0 } else { SIGN_BOUND };
                     run.residual.map(|r| r.abs() + slack)
                 })
                 .fold(f64::INFINITY, f64::min);
             let contender = self.runs.iter().position(|run| {
-                !run.exact && run.residual.is_some_and(|r| r.abs() - bound <= best_upper)
+                !run.exact
+                    && run
+                        .residual
+                        .is_some_and(|r| r.abs() - SIGN_BOUND <= best_upper)
             });
             let Some(i) = contender else { break };
             let strain = self.runs[i].strain;
@@ -360,12 +362,20 @@ fn residual_of(plan: &SimulationPlan, c: &Contraction) -> Option<f64> {
 
 /// A sign run from `strain`: `sign_plan`'s run, recorded at its step ends
 /// (no energy terms, which cost and are not needed) for
-/// [`passes_a_minimum`].
+/// [`passes_a_minimum`]; its counters, and its residual if the exact run's
+/// (at `plan`) is sure to have its sign: an interior peak at least
+/// [`SIGN_CLEARANCE`] above the strain limit, with `|r| >` [`SIGN_BOUND`]
+/// and no velocity minimum passed inside a step before it. A sign run
+/// without an interior peak decides nothing: it meets the strain limit
+/// with the velocity all but flat (the free end's acceleration a
+/// thousandth of its largest, at the study's points), so an exact run may
+/// peak just before.
 fn sign_run(
+    plan: &SimulationPlan,
     sign_plan: &SimulationPlan,
     strain: f64,
     ctx: &RunContext,
-) -> Result<Contraction, SimulationError> {
+) -> Result<(SolverStats, Option<f64>), SimulationError> {
     let mut chain = Chain::new(&sign_plan.muscle);
     chain.energy_accounting = false;
     let y0 = chain.uniform_state(strain);
@@ -374,7 +384,7 @@ fn sign_run(
         t_eval: None,
         cancel: ctx.cancel.clone(),
     };
-    contraction::run_contraction_above(
+    let c = contraction::run_contraction_above(
         &chain,
         &y0,
         &sign_plan.solver,
@@ -383,25 +393,15 @@ fn sign_run(
         &recording,
         None,
     )
-    .map(Ended::without_floor)
-}
-
-/// A sign run's residual if the exact run's is sure to have its sign: an
-/// interior peak at least [`SIGN_CLEARANCE`] above the strain limit, with
-/// `|r| >` [`SIGN_BOUND`] and no velocity minimum passed inside a step
-/// before it. A sign run without an interior peak decides nothing: it
-/// meets the strain limit with the velocity all but flat (the free end's
-/// acceleration a thousandth of its largest, at the study's points), so an
-/// exact run may peak just before.
-fn certain_residual(plan: &SimulationPlan, c: &Contraction) -> Option<f64> {
-    let chain = Chain::new(&plan.muscle);
+    .map(Ended::without_floor)?;
     let lowest = chain.min_strain(c.t_final, &c.y_final).0;
     let clear = lowest - plan.stop.strain_limit >= SIGN_CLEARANCE;
     let missed = c
         .trajectory
         .as_ref()
         .is_none_or(|tr| passes_a_minimum(&chain, tr));
-    residual_of(plan, c).filter(|r| clear && !missed && r.abs() > SIGN_BOUND)
+    let certain = residual_of(plan, &c).filter(|r| clear && !missed && r.abs() > SIGN_BOUND);
+    Ok((c.stats, certain))
 }
 
 /// Whether some step of `tr` passes a minimum of the free end's velocity
@@ -563,8 +563,7 @@ mod tests {
         let residual = |e: f64| {
             let c = contraction_from_strain(p, e, &RunContext::default()).unwrap();
             rhs.set(rhs.get() + c.stats.rhs_evals);
-            (c.peak.interior && c.peak.velocity < 0.0)
-                .then(|| c.peak.length / p.muscle.optimal_length - 1.0)
+            residual_of(p, &c)
         };
         let mut seen: Vec<(f64, Option<f64>)> = vec![(0.0, residual(0.0))];
         let steps = (PRESTRETCH_MAX / SCAN_STEP).round() as usize;
@@ -686,8 +685,7 @@ mod tests {
             let ctx = RunContext::default();
             for k in 1..=25 {
                 let strain = k as f64 * SCAN_STEP;
-                let loose = sign_run(&sign, strain, &ctx).unwrap();
-                let Some(r) = certain_residual(&p, &loose) else {
+                let Some(r) = sign_run(&p, &sign, strain, &ctx).unwrap().1 else {
                     continue;
                 };
                 trusted += 1;
@@ -738,8 +736,7 @@ mod tests {
                     for k in 1..=25 {
                         let strain = k as f64 * SCAN_STEP;
                         points += 1;
-                        let loose = sign_run(&sign, strain, &ctx).unwrap();
-                        let Some(r) = certain_residual(&p, &loose) else {
+                        let Some(r) = sign_run(&p, &sign, strain, &ctx).unwrap().1 else {
                             continue;
                         };
                         trusted += 1;
