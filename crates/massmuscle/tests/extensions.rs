@@ -122,13 +122,14 @@ fn the_study_table_is_bit_for_bit_what_it_was() {
     let old_header = header.replace("prestretch_used", "prestretch");
     assert_eq!(
         fnv1a(format!("{old_header}\n{rows}").as_bytes()),
-        0xcf68_ba96_3f0a_b4b4,
+        0xa8c7_669e_0fb1_3c78,
         "study.csv changed: a deliberate solver change must say so and update this checksum"
     );
-    assert_eq!(fnv1a(rest.as_bytes()), 0x040a_d87a_9771_e68a);
+    assert_eq!(fnv1a(rest.as_bytes()), 0x933a_45a8_4523_675a);
     // Without the simulation II notes, the numbers and every other byte
     // are those of the solver of issue 26 (the first-step cut, the refined
-    // kink slopes) with the scan on sign runs.
+    // kink slopes, the order-reduction factor's power 3) with the scan on
+    // sign runs.
     let note = |line: &str| -> String {
         let Some(k) = line.find("peak strain rate above the unloaded maximum") else {
             return line.to_string();
@@ -144,7 +145,7 @@ fn the_study_table_is_bit_for_bit_what_it_was() {
     assert_eq!(rows.matches("unloaded maximum").count(), 119);
     assert_eq!(
         fnv1a(format!("{old_header}\n{}\n", stripped.join("\n")).as_bytes()),
-        0x86ce_6981_af0b_5c22
+        0xbd9f_5053_821a_5590
     );
 }
 

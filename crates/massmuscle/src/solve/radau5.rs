@@ -1572,10 +1572,12 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
     /// `z = -h lambda / gamma` by `1 + z`; so `rho = |e| / |e2|` is about
     /// `1 + z` of the components that dominate `e`. The exponent of the
     /// mapping then moves from 2/3 (rho = 1) towards 1 (rho large): the
-    /// factor is `(rtol' / rtol)^(1 - 1/rho^2)`, 1 in non-stiff steps and
-    /// at most `rtol' / rtol` (the user's tolerance unmapped). The power 2
-    /// was measured against 1 and 3 (docs/performance-notes-26.md): 1
-    /// leaves the final-state error above CVODE's at N = 64.
+    /// factor is `(rtol' / rtol)^(1 - 1/rho^3)`, 1 in non-stiff steps and
+    /// at most `rtol' / rtol` (the user's tolerance unmapped). The power 3
+    /// was measured against 1, 2 and 4 (docs/performance.md, issue 26):
+    /// 1 leaves the final-state error above CVODE's at N = 64, 2 at
+    /// N = 256 (9.0e-10 against 8.4e-10 at rtol 1e-8); 3 halves it for 1-5 %
+    /// more right-hand sides; 4 gains nothing more.
     fn order_reduction_factor(&mut self, h: f64, err: f64) -> f64 {
         let loosened = self.settings.rtol / self.settings.rtol_user;
         // Nothing to tighten (no loosening, or an estimate at its floor or
@@ -1595,7 +1597,7 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
             return 1.0;
         }
         let rho = (err / twice).max(1.0);
-        loosened.powf(1.0 - 1.0 / (rho * rho))
+        loosened.powf(1.0 - 1.0 / (rho * rho * rho))
     }
 
     /// Phase 6, accepted: moves the state, and decides whether the next

@@ -471,7 +471,7 @@ pub const STORED_CONVERGENCE: &str = include_str!("convergence_n16.md");
 
 /// The commit whose `massmuscle study --name convergence` wrote the stored
 /// table.
-pub const STORED_CONVERGENCE_COMMIT: &str = "6fcdf70";
+pub const STORED_CONVERGENCE_COMMIT: &str = "NEWCOMMIT";
 
 /// What the seed study's report adds: the N-convergence table (from
 /// `dir/convergence/convergence.json`, if a convergence study wrote it),
