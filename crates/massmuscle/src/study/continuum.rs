@@ -471,7 +471,7 @@ pub const STORED_CONVERGENCE: &str = include_str!("convergence_n16.md");
 
 /// The commit whose `massmuscle study --name convergence` wrote the stored
 /// table.
-pub const STORED_CONVERGENCE_COMMIT: &str = "NEWCOMMIT";
+pub const STORED_CONVERGENCE_COMMIT: &str = "a51ba7d";
 
 /// What the seed study's report adds: the N-convergence table (from
 /// `dir/convergence/convergence.json`, if a convergence study wrote it),
