@@ -754,4 +754,57 @@ mod tests {
         println!("{trusted} of {points} sign runs trusted; worst error {worst:.3e}");
         assert!(worst < 0.5 * SIGN_BOUND);
     }
+
+    /// The sign property off the study's grid: 450 muscles drawn at random
+    /// (fibre, scale in [1, 25], activation in [0.2, 1]; `MM_SEED` picks the
+    /// draw), every scan point run both ways. Asserts every trusted sign
+    /// run has the exact run's sign and prints the worst difference. Off
+    /// the grid the difference is not always within [`SIGN_BOUND`]: a sign
+    /// run can step over a first peak that the Hermite check does not see
+    /// (seed 1: slow, activation 0.42, scale 2.44, prestretch 0.46, sign
+    /// run 0.237 against 0.411), which only ever lowers its residual (a
+    /// later peak is at a shorter length). Measured in issue 26's notes.
+    #[test]
+    #[ignore = "by hand: MM_SEED=1 cargo test --release -p massmuscle --lib sign_runs_off_the_grid_by_hand -- --ignored --nocapture"]
+    fn sign_runs_off_the_grid_by_hand() {
+        let mut seed: u64 = std::env::var("MM_SEED")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(1);
+        // A 64-bit LCG (Knuth's MMIX constants): reproducible, no dependency.
+        let mut uniform = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut trusted, mut points, mut worst) = (0, 0, 0.0_f64);
+        for _ in 0..450 {
+            let fibre = if uniform() < 0.5 { "slow" } else { "fast" };
+            let scale = 1.0 + 24.0 * uniform();
+            let activation = 0.2 + 0.8 * uniform();
+            let p = plan(fibre, scale, activation, 0.01);
+            let sign = sign_plan(&p).unwrap();
+            let ctx = RunContext::default();
+            for k in 1..=25 {
+                let strain = k as f64 * SCAN_STEP;
+                points += 1;
+                let Some(r) = sign_run(&p, &sign, strain, &ctx).unwrap().1 else {
+                    continue;
+                };
+                trusted += 1;
+                let exact = residual_of(&p, &contraction_from_strain(&p, strain, &ctx).unwrap());
+                assert!(
+                    exact.is_some_and(|e| e.signum() == r.signum()),
+                    "{fibre} a {activation} scale {scale} at {strain}: sign run {r}, exact {exact:?}"
+                );
+                let d = (exact.unwrap() - r).abs();
+                if d > SIGN_BOUND {
+                    println!("{fibre} a {activation} scale {scale} at {strain}: sign run {r}, exact {exact:?}");
+                }
+                worst = worst.max(d);
+            }
+        }
+        println!("{trusted} of {points} sign runs trusted; worst difference {worst:.3e}");
+    }
 }
