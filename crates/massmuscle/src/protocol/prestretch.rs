@@ -28,9 +28,11 @@
 //! run's residual stands in for the exact one only when its sign is
 //! certain: an interior peak, `|r| >` [`SIGN_BOUND`] (ten times the
 //! largest difference from the exact residual seen over the study's grid),
-//! the peak [`SIGN_CLEARANCE`] clear of the strain limit, and no velocity
-//! minimum passed inside one of its long steps (`passes_a_minimum`);
-//! otherwise the point is run exactly. The decisions are then those of
+//! the peak [`SIGN_CLEARANCE`] clear of the strain limit, no velocity
+//! minimum passed inside one of its long steps (`passes_a_minimum`), and
+//! no acceleration that comes back from near zero before the peak
+//! (`grazes_a_peak`: there the exact run may peak first where the sign
+//! run does not); otherwise the point is run exactly. The decisions are then those of
 //! an all-exact scan (every one, over the study's grid); the values
 //! Brent's method starts from at the bracket's ends may be a sign run's,
 //! so a root moves within its tolerance (1e-10). Not with a `t_end` (the
@@ -362,10 +364,11 @@ fn residual_of(plan: &SimulationPlan, c: &Contraction) -> Option<f64> {
 
 /// A sign run from `strain`: `sign_plan`'s run, recorded at its step ends
 /// (no energy terms, which cost and are not needed) for
-/// [`passes_a_minimum`]; its counters, and its residual if the exact run's
-/// (at `plan`) is sure to have its sign: an interior peak at least
-/// [`SIGN_CLEARANCE`] above the strain limit, with `|r| >` [`SIGN_BOUND`]
-/// and no velocity minimum passed inside a step before it. A sign run
+/// [`passes_a_minimum`] and [`grazes_a_peak`]; its counters, and its
+/// residual if the exact run's (at `plan`) is sure to have its sign: an
+/// interior peak at least [`SIGN_CLEARANCE`] above the strain limit, with
+/// `|r| >` [`SIGN_BOUND`], no velocity minimum passed inside a step before
+/// it and no acceleration coming back from near zero. A sign run
 /// without an interior peak decides nothing: it meets the strain limit
 /// with the velocity all but flat (the free end's acceleration a
 /// thousandth of its largest, at the study's points), so an exact run may
@@ -399,7 +402,7 @@ fn sign_run(
     let missed = c
         .trajectory
         .as_ref()
-        .is_none_or(|tr| passes_a_minimum(&chain, tr));
+        .is_none_or(|tr| passes_a_minimum(&chain, tr) || grazes_a_peak(&chain, tr));
     let certain = residual_of(plan, &c).filter(|r| clear && !missed && r.abs() > SIGN_BOUND);
     Ok((c.stats, certain))
 }
@@ -446,6 +449,32 @@ fn passes_a_minimum(chain: &Chain, tr: &Trajectory) -> bool {
         })
     })
 }
+
+/// Whether the free end's acceleration, at the step ends of `tr` before
+/// its last, comes back from near zero: a local maximum (the acceleration
+/// is negative up to the first peak) within [`GRAZING`] of its largest
+/// magnitude. There the exact solution's acceleration may just touch zero
+/// and cross it, a first peak that the sign run's looser solution does not
+/// have at all, so no check of its steps can find it: off the study's grid
+/// a sign run at 1e-5 came within 9e-2 m/s^2 of zero (3e-6 of the largest
+/// magnitude) at the time the exact run peaked, went on to a later peak
+/// and reported `r` 0.237 for 0.411 (slow, activation 0.42, scale 2.44,
+/// prestretch 0.46; `sign_runs_off_the_grid_by_hand`).
+fn grazes_a_peak(chain: &Chain, tr: &Trajectory) -> bool {
+    let v = chain.mechanical_dim() - 1;
+    let accel = |k: usize| tr.dydt[k * tr.dim + v];
+    let n = tr.t.len();
+    let largest = (0..n).map(|k| accel(k).abs()).fold(0.0, f64::max);
+    (1..n.saturating_sub(1)).any(|k| {
+        let a = accel(k);
+        a > accel(k - 1) && a >= accel(k + 1) && a > -GRAZING * largest
+    })
+}
+
+/// How close to zero, relative to its largest magnitude, a local maximum
+/// of the free end's acceleration makes a sign run untrusted
+/// ([`grazes_a_peak`]).
+const GRAZING: f64 = 0.01;
 
 /// Parts of a step at whose ends [`passes_a_minimum`] evaluates the
 /// quadratic (the step's start is its known end value).
@@ -680,6 +709,10 @@ mod tests {
             plan("fast", 25.0, 0.2, 0.01),
             // Its first peak at 0.42 is shallow (tests/protocols.rs).
             plan("slow", 2.0, 0.7, 0.01),
+            // At 0.46 its exact run's acceleration just touches zero and
+            // crosses it; the sign run's comes within 3e-6 of its largest
+            // magnitude and goes on to a later peak (`grazes_a_peak`).
+            plan("slow", 2.4405528460711476, 0.42050509351208093, 0.01),
         ] {
             let sign = sign_plan(&p).expect("the default rtol is tight enough for sign runs");
             let ctx = RunContext::default();
@@ -760,10 +793,11 @@ mod tests {
     /// draw), every scan point run both ways. Asserts every trusted sign
     /// run has the exact run's sign and prints the worst difference. Off
     /// the grid the difference is not always within [`SIGN_BOUND`]: a sign
-    /// run can step over a first peak that the Hermite check does not see
-    /// (seed 1: slow, activation 0.42, scale 2.44, prestretch 0.46, sign
-    /// run 0.237 against 0.411), which only ever lowers its residual (a
-    /// later peak is at a shorter length). Measured in issue 26's notes.
+    /// run could miss a first peak where the exact run's acceleration just
+    /// touches zero (seed 1: slow, activation 0.42, scale 2.44, prestretch
+    /// 0.46, sign run 0.237 against 0.411) until `grazes_a_peak` stopped
+    /// trusting such runs; now every trusted one is within half the bound
+    /// (seeds 1-4: 9463, 9546, ... of 11 250 trusted, worst 1.03e-3).
     #[test]
     #[ignore = "by hand: MM_SEED=1 cargo test --release -p massmuscle --lib sign_runs_off_the_grid_by_hand -- --ignored --nocapture"]
     fn sign_runs_off_the_grid_by_hand() {
@@ -799,12 +833,13 @@ mod tests {
                     "{fibre} a {activation} scale {scale} at {strain}: sign run {r}, exact {exact:?}"
                 );
                 let d = (exact.unwrap() - r).abs();
-                if d > SIGN_BOUND {
+                if d > 0.5 * SIGN_BOUND {
                     println!("{fibre} a {activation} scale {scale} at {strain}: sign run {r}, exact {exact:?}");
                 }
                 worst = worst.max(d);
             }
         }
         println!("{trusted} of {points} sign runs trusted; worst difference {worst:.3e}");
+        assert!(worst < 0.5 * SIGN_BOUND);
     }
 }
