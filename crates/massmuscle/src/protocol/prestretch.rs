@@ -26,8 +26,9 @@
 //! run (the plan's tolerances). So each scan point is first run at rtol
 //! [`SIGN_RTOL`] (atol scaled alike: about 0.4 of the cost), and that
 //! run's residual stands in for the exact one only when its sign is
-//! certain: an interior peak, `|r| >` [`SIGN_BOUND`] (ten times the
-//! largest difference from the exact residual seen over the study's grid),
+//! certain: an interior peak, `|r| >` [`SIGN_BOUND`] (eight times the
+//! largest difference from the exact residual seen over the study's grid
+//! and off it),
 //! the peak [`SIGN_CLEARANCE`] clear of the strain limit, no velocity
 //! minimum passed inside one of its long steps (`passes_a_minimum`), and
 //! no acceleration that comes back from near zero before the peak
@@ -70,10 +71,11 @@ const BELOW_OPTIMAL: f64 = 1e-9;
 /// study's scan points.
 pub const SIGN_RTOL: f64 = 1e-5;
 /// A sign run decides the scan only if `|r|` (L/L0) exceeds this: the
-/// trusted sign runs of the study's grid (9954 of 11 250 points, every
-/// scan point of every muscle) were within 1.0e-3 of the exact residual
-/// (`sign_runs_over_the_study_grid_by_hand`). Nearer the root the point
-/// is run exactly.
+/// trusted sign runs of the study's grid (9415 of 11 250 points, every
+/// scan point of every muscle) were within 1.18e-3 of the exact residual
+/// (`sign_runs_over_the_study_grid_by_hand`), and those of 1800 random
+/// muscles off it within 1.06e-3 (`sign_runs_off_the_grid_by_hand`).
+/// Nearer the root the point is run exactly.
 pub const SIGN_BOUND: f64 = 0.01;
 /// ... and only if its peak came at least this far (strain) above the
 /// strain limit, which an exact run might meet first (at rtol 1e-4, three
@@ -420,22 +422,12 @@ fn sign_run(
 /// step but the last (which ends on the located peak).
 fn passes_a_minimum(chain: &Chain, tr: &Trajectory) -> bool {
     let v = chain.mechanical_dim() - 1;
-    let sample = |k: usize| {
-        let (y, dydt) = (&tr.y[k * tr.dim..], &tr.dydt[k * tr.dim..]);
-        (tr.t[k], y[v], dydt[v])
-    };
     let last = tr.t.len().saturating_sub(1);
     (1..tr.t.len()).any(|k| {
-        let ((t0, v0, a0), (t1, v1, a1)) = (sample(k - 1), sample(k));
-        let h = t1 - t0;
-        if h <= 0.0 {
+        let Some(accel) = step_acceleration(tr, v, k) else {
             return false;
-        }
-        // The interpolant's derivative, a0 (1 - s) + a1 s + c s (1 - s),
-        // has the mean (v1 - v0) / h over the step.
-        let c = 6.0 * ((v1 - v0) / h - 0.5 * (a0 + a1));
-        let accel = |s: f64| a0 * (1.0 - s) + a1 * s + c * s * (1.0 - s);
-        let mut seen_negative = a0 < 0.0;
+        };
+        let mut seen_negative = tr.dydt[(k - 1) * tr.dim + v] < 0.0;
         let upto = if k == last {
             HERMITE_SAMPLES - 1
         } else {
@@ -450,25 +442,63 @@ fn passes_a_minimum(chain: &Chain, tr: &Trajectory) -> bool {
     })
 }
 
-/// Whether the free end's acceleration, at the step ends of `tr` before
-/// its last, comes back from near zero: a local maximum (the acceleration
-/// is negative up to the first peak) within [`GRAZING`] of its largest
-/// magnitude. There the exact solution's acceleration may just touch zero
-/// and cross it, a first peak that the sign run's looser solution does not
-/// have at all, so no check of its steps can find it: off the study's grid
-/// a sign run at 1e-5 came within 9e-2 m/s^2 of zero (3e-6 of the largest
-/// magnitude) at the time the exact run peaked, went on to a later peak
-/// and reported `r` 0.237 for 0.411 (slow, activation 0.42, scale 2.44,
-/// prestretch 0.46; `sign_runs_off_the_grid_by_hand`).
+/// The acceleration of component `v` over step `k` of `tr` (from sample
+/// `k - 1` to `k`) as a function of `s` in [0, 1]: the derivative of the
+/// velocity's cubic Hermite interpolant from the end velocities and
+/// accelerations, `a0 (1 - s) + a1 s + c s (1 - s)` with the mean
+/// `(v1 - v0) / h` over the step. `None` for a step of no length.
+fn step_acceleration(tr: &Trajectory, v: usize, k: usize) -> Option<impl Fn(f64) -> f64> {
+    let sample = |k: usize| (tr.t[k], tr.y[k * tr.dim + v], tr.dydt[k * tr.dim + v]);
+    let ((t0, v0, a0), (t1, v1, a1)) = (sample(k - 1), sample(k));
+    let h = t1 - t0;
+    if h <= 0.0 {
+        return None;
+    }
+    let c = 6.0 * ((v1 - v0) / h - 0.5 * (a0 + a1));
+    Some(move |s: f64| a0 * (1.0 - s) + a1 * s + c * s * (1.0 - s))
+}
+
+/// Whether the free end's acceleration along `tr` comes back from near
+/// zero before the end: a local maximum (the acceleration is negative up
+/// to the first peak) within [`GRAZING`] of its largest magnitude, looked
+/// for at each step's start and at the points of its Hermite interpolant
+/// ([`step_acceleration`]) that [`passes_a_minimum`] samples, so a
+/// maximum inside a long step counts too. There the exact solution's
+/// acceleration may just touch zero and cross it, a first peak that the
+/// sign run's looser solution does not have at all, so no check of its
+/// steps for a crossing can find it: off the study's grid a sign run at
+/// 1e-5 came within 9e-2 m/s^2 of zero (3e-6 of the largest magnitude)
+/// where the exact run peaked, went on to a later peak and reported `r`
+/// 0.237 for 0.411 (slow, activation 0.42, scale 2.44, prestretch 0.46;
+/// `sign_runs_off_the_grid_by_hand`). A value that is not finite counts as
+/// grazing (the run is then not trusted). The mirror case, a sign run
+/// that peaks at a grazing crossing the exact run does not have, is not
+/// looked for: it would put the sign run's residual above the exact one,
+/// and no trusted sign run over the grid or off it has differed by more
+/// than 1.2e-3.
 fn grazes_a_peak(chain: &Chain, tr: &Trajectory) -> bool {
     let v = chain.mechanical_dim() - 1;
-    let accel = |k: usize| tr.dydt[k * tr.dim + v];
     let n = tr.t.len();
-    let largest = (0..n).map(|k| accel(k).abs()).fold(0.0, f64::max);
-    (1..n.saturating_sub(1)).any(|k| {
-        let a = accel(k);
-        a > accel(k - 1) && a >= accel(k + 1) && a > -GRAZING * largest
-    })
+    let Some(last) = n.checked_sub(1) else {
+        return false;
+    };
+    let mut accel = Vec::with_capacity(last * HERMITE_SAMPLES + 1);
+    for k in 1..n {
+        match step_acceleration(tr, v, k) {
+            Some(a) => {
+                accel.extend((0..HERMITE_SAMPLES).map(|j| a(j as f64 / HERMITE_SAMPLES as f64)))
+            }
+            None => accel.push(tr.dydt[(k - 1) * tr.dim + v]),
+        }
+    }
+    accel.push(tr.dydt[last * tr.dim + v]);
+    if accel.iter().any(|a| !a.is_finite()) {
+        return true;
+    }
+    let largest = accel.iter().fold(0.0_f64, |m, a| m.max(a.abs()));
+    accel
+        .windows(3)
+        .any(|w| w[1] > w[0] && w[1] >= w[2] && w[1] > -GRAZING * largest)
 }
 
 /// How close to zero, relative to its largest magnitude, a local maximum
@@ -694,7 +724,7 @@ mod tests {
 
     /// Every sign run the scan trusts has the exact run's sign, with its
     /// residual within half of [`SIGN_BOUND`] of the exact one (a margin
-    /// the bound keeps; the study's grid showed at most 0.10 of it),
+    /// the bound keeps; the study's grid showed at most 0.12 of it),
     /// over the scan points of muscles with roots low and high, with an
     /// unreachable optimum and with peaks near the strain limit (fast
     /// fibres from scale 16 on).
@@ -733,6 +763,70 @@ mod tests {
             }
         }
         assert!(trusted > 40, "only {trusted} sign runs trusted");
+    }
+
+    /// A trajectory of `chain`'s size whose free end has the given
+    /// `(t, velocity, acceleration)` samples (every other component zero).
+    fn free_end_samples(chain: &Chain, samples: &[(f64, f64, f64)]) -> Trajectory {
+        let dim = chain.mechanical_dim();
+        let mut tr = Trajectory {
+            dim,
+            ..Trajectory::default()
+        };
+        for &(t, v, a) in samples {
+            let (mut y, mut dydt) = (vec![0.0; dim], vec![0.0; dim]);
+            (y[dim - 1], dydt[dim - 1]) = (v, a);
+            tr.t.push(t);
+            tr.y.extend(y);
+            tr.dydt.extend(dydt);
+        }
+        tr
+    }
+
+    /// `grazes_a_peak` on made-up runs: an acceleration rising steadily to
+    /// its peak is not grazing; one that comes back from near zero is, at
+    /// a step end or inside a long step (where the step ends alone show
+    /// nothing); one that comes back from far below zero is not; a value
+    /// that is not finite is.
+    #[test]
+    fn a_run_that_comes_back_from_near_zero_acceleration_grazes() {
+        let chain = Chain::new(&plan("slow", 1.0, 0.2, 0.01).muscle);
+        // a = t - 1 on [0, 1]: v = t^2/2 - t.
+        let steady: Vec<_> = (0..=10)
+            .map(|k| {
+                let t = k as f64 / 10.0;
+                (t, 0.5 * t * t - t, t - 1.0)
+            })
+            .collect();
+        assert!(!grazes_a_peak(&chain, &free_end_samples(&chain, &steady)));
+        // Up to -1e-4 of -1 at t = 1, down again, then up to the peak.
+        let at_ends = [
+            (0.0, 0.0, -1.0),
+            (1.0, -0.5, -1e-4),
+            (2.0, -1.0, -0.5),
+            (3.0, -1.3, 0.0),
+        ];
+        assert!(grazes_a_peak(&chain, &free_end_samples(&chain, &at_ends)));
+        // Step ends at -1, -1, 0; inside the first step the interpolant
+        // a0 (1 - s) + a1 s + 4 s (1 - s) reaches 0 at s = 1/2 (the mean
+        // acceleration (v1 - v0) / h = -1/3).
+        let inside = [(0.0, 0.0, -1.0), (1.0, -1.0 / 3.0, -1.0), (2.0, -1.0, 0.0)];
+        assert!(grazes_a_peak(&chain, &free_end_samples(&chain, &inside)));
+        // The same shape but coming back only to -0.5 of -1: far from zero.
+        let far = [
+            (0.0, 0.0, -1.0),
+            (1.0, -0.75, -0.5),
+            (2.0, -1.5, -0.9),
+            (3.0, -1.9, 0.0),
+        ];
+        assert!(!grazes_a_peak(&chain, &free_end_samples(&chain, &far)));
+        let mut broken = steady.clone();
+        broken[4].2 = f64::NAN;
+        assert!(grazes_a_peak(&chain, &free_end_samples(&chain, &broken)));
+        assert!(!grazes_a_peak(
+            &chain,
+            &free_end_samples(&chain, &steady[..1])
+        ));
     }
 
     /// Sign runs are used only when they save work and decide the same:
@@ -797,7 +891,8 @@ mod tests {
     /// touches zero (seed 1: slow, activation 0.42, scale 2.44, prestretch
     /// 0.46, sign run 0.237 against 0.411) until `grazes_a_peak` stopped
     /// trusting such runs; now every trusted one is within half the bound
-    /// (seeds 1-4: 9463, 9546, ... of 11 250 trusted, worst 1.03e-3).
+    /// (seeds 1-4: 9444, 9529, 9444, 9495 of 11 250 trusted, worst
+    /// 1.03e-3, 9.4e-4, 1.06e-3, 1.0e-3).
     #[test]
     #[ignore = "by hand: MM_SEED=1 cargo test --release -p massmuscle --lib sign_runs_off_the_grid_by_hand -- --ignored --nocapture"]
     fn sign_runs_off_the_grid_by_hand() {
