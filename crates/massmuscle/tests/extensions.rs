@@ -64,8 +64,17 @@ const RECORDED_LIBM: u64 = 0xb284_544f_7111_3eff;
 /// Accuracy is judged by `tests/converged.rs` against the converged table;
 /// a solver change that moves results updates this checksum in the same
 /// commit, saying which columns moved and by how much.
-/// Last moved by simulation II's scan on sign runs (`protocol::prestretch`,
-/// issue 26): Brent's method starts from a sign run's residual at a
+/// Last moved by the order-reduction factor at power 3 (`solve::radau5`,
+/// issue 26): against the table before, peak rates and ratios moved by at
+/// most 1.06e-6 relative (simulation II; simulation I 2.5e-8), `t_peak`
+/// 1.6e-5, `length_at_peak` 2.2e-6, prestretch 3.3e-7 absolute, the same
+/// statuses; the worst error per column against the converged table went
+/// from 3.4e-8 to 2.8e-8 (simulation I's rates), 4.7e-7 to 1.05e-6
+/// (simulation II's), 9.9e-6 to 6.4e-6 (`t_peak`), all within budget.
+/// Lines 2.. have sha256
+/// 0ec65571ef8eda778a4bec50526f33db6a3d8bf3f05973bf6d37fb4a7873efb7.
+/// Before that, moved by simulation II's scan on sign runs
+/// (`protocol::prestretch`, issue 26): Brent's method starts from a sign run's residual at a
 /// bracket end, so simulation II's rows moved within the root's tolerance
 /// (prestretch by at most 4.8e-11 absolute, peak rates and ratios 5.3e-11,
 /// `length_at_peak` 8.8e-11, `t_peak` 2.0e-10 relative), simulation I's

@@ -1574,10 +1574,11 @@ impl<'s, S: OdeSystem + ?Sized> Radau5<'s, S> {
     /// mapping then moves from 2/3 (rho = 1) towards 1 (rho large): the
     /// factor is `(rtol' / rtol)^(1 - 1/rho^3)`, 1 in non-stiff steps and
     /// at most `rtol' / rtol` (the user's tolerance unmapped). The power 3
-    /// was measured against 1, 2 and 4 (docs/performance.md, issue 26):
-    /// 1 leaves the final-state error above CVODE's at N = 64, 2 at
-    /// N = 256 (9.0e-10 against 8.4e-10 at rtol 1e-8); 3 halves it for 1-5 %
-    /// more right-hand sides; 4 gains nothing more.
+    /// was measured against 1 (docs/performance-notes-26.md), 2 and 4
+    /// (docs/performance.md, issue 26): 1 leaves the final-state error
+    /// above CVODE's at N = 64, 2 at N = 256 (9.0e-10 against 8.4e-10 at
+    /// rtol 1e-8); 3 halves it for 1-5 % more right-hand sides; 4 costs
+    /// more still and its final-state error is larger than 3's.
     fn order_reduction_factor(&mut self, h: f64, err: f64) -> f64 {
         let loosened = self.settings.rtol / self.settings.rtol_user;
         // Nothing to tighten (no loosening, or an estimate at its floor or
