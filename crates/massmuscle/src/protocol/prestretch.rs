@@ -744,25 +744,40 @@ mod tests {
             // magnitude and goes on to a later peak (`grazes_a_peak`).
             plan("slow", 2.4405528460711476, 0.42050509351208093, 0.01),
         ] {
-            let sign = sign_plan(&p).expect("the default rtol is tight enough for sign runs");
-            let ctx = RunContext::default();
-            for k in 1..=25 {
-                let strain = k as f64 * SCAN_STEP;
-                let Some(r) = sign_run(&p, &sign, strain, &ctx).unwrap().1 else {
-                    continue;
-                };
-                trusted += 1;
-                let exact = contraction_from_strain(&p, strain, &ctx).unwrap();
-                let e = residual_of(&p, &exact).expect("an exact interior peak");
-                assert!(
-                    e.signum() == r.signum() && (e - r).abs() < 0.5 * SIGN_BOUND,
-                    "{:?} scale {} at {strain}: sign run {r}, exact {e}",
-                    p.muscle.fibre,
-                    p.muscle.scale
-                );
-            }
+            let label = format!("{:?} scale {}", p.muscle.fibre, p.muscle.scale);
+            let (t, worst) = scan_both_ways(&p, &label);
+            assert!(worst < 0.5 * SIGN_BOUND, "{label}: a sign run {worst} off");
+            trusted += t;
         }
         assert!(trusted > 40, "only {trusted} sign runs trusted");
+    }
+
+    /// Every scan point of `p` run both ways: asserts that each trusted
+    /// sign run has the exact run's sign, prints those more than half of
+    /// [`SIGN_BOUND`] off, and returns how many were trusted and the worst
+    /// difference from the exact residual.
+    fn scan_both_ways(p: &SimulationPlan, label: &str) -> (usize, f64) {
+        let sign = sign_plan(p).expect("the default rtol is tight enough for sign runs");
+        let ctx = RunContext::default();
+        let (mut trusted, mut worst) = (0, 0.0_f64);
+        for k in 1..=25 {
+            let strain = k as f64 * SCAN_STEP;
+            let Some(r) = sign_run(p, &sign, strain, &ctx).unwrap().1 else {
+                continue;
+            };
+            trusted += 1;
+            let exact = residual_of(p, &contraction_from_strain(p, strain, &ctx).unwrap());
+            assert!(
+                exact.is_some_and(|e| e.signum() == r.signum()),
+                "{label} at {strain}: sign run {r}, exact {exact:?}"
+            );
+            let d = (exact.unwrap() - r).abs();
+            if d > 0.5 * SIGN_BOUND {
+                println!("{label} at {strain}: sign run {r}, exact {exact:?}");
+            }
+            worst = worst.max(d);
+        }
+        (trusted, worst)
     }
 
     /// A trajectory of `chain`'s size whose free end has the given
@@ -858,23 +873,8 @@ mod tests {
             for a in 2..=10 {
                 for scale in 1..=25 {
                     let p = plan(fibre, scale as f64, a as f64 / 10.0, 0.01);
-                    let sign = sign_plan(&p).unwrap();
-                    let ctx = RunContext::default();
-                    for k in 1..=25 {
-                        let strain = k as f64 * SCAN_STEP;
-                        points += 1;
-                        let Some(r) = sign_run(&p, &sign, strain, &ctx).unwrap().1 else {
-                            continue;
-                        };
-                        trusted += 1;
-                        let exact = contraction_from_strain(&p, strain, &ctx).unwrap();
-                        let e = residual_of(&p, &exact);
-                        assert!(
-                            e.is_some_and(|e| e.signum() == r.signum()),
-                            "{fibre} a {a} scale {scale} at {strain}: sign run {r}, exact {e:?}"
-                        );
-                        worst = worst.max((e.unwrap() - r).abs());
-                    }
+                    let (t, w) = scan_both_ways(&p, &format!("{fibre} a {a} scale {scale}"));
+                    (trusted, points, worst) = (trusted + t, points + 25, worst.max(w));
                 }
             }
         }
@@ -913,26 +913,8 @@ mod tests {
             let scale = 1.0 + 24.0 * uniform();
             let activation = 0.2 + 0.8 * uniform();
             let p = plan(fibre, scale, activation, 0.01);
-            let sign = sign_plan(&p).unwrap();
-            let ctx = RunContext::default();
-            for k in 1..=25 {
-                let strain = k as f64 * SCAN_STEP;
-                points += 1;
-                let Some(r) = sign_run(&p, &sign, strain, &ctx).unwrap().1 else {
-                    continue;
-                };
-                trusted += 1;
-                let exact = residual_of(&p, &contraction_from_strain(&p, strain, &ctx).unwrap());
-                assert!(
-                    exact.is_some_and(|e| e.signum() == r.signum()),
-                    "{fibre} a {activation} scale {scale} at {strain}: sign run {r}, exact {exact:?}"
-                );
-                let d = (exact.unwrap() - r).abs();
-                if d > 0.5 * SIGN_BOUND {
-                    println!("{fibre} a {activation} scale {scale} at {strain}: sign run {r}, exact {exact:?}");
-                }
-                worst = worst.max(d);
-            }
+            let (t, w) = scan_both_ways(&p, &format!("{fibre} a {activation} scale {scale}"));
+            (trusted, points, worst) = (trusted + t, points + 25, worst.max(w));
         }
         println!("{trusted} of {points} sign runs trusted; worst difference {worst:.3e}");
         assert!(worst < 0.5 * SIGN_BOUND);
