@@ -401,10 +401,10 @@ fn sign_run(
     .map(Ended::without_floor)?;
     let lowest = chain.min_strain(c.t_final, &c.y_final).0;
     let clear = lowest - plan.stop.strain_limit >= SIGN_CLEARANCE;
-    let missed = c
-        .trajectory
-        .as_ref()
-        .is_none_or(|tr| passes_a_minimum(&chain, tr) || grazes_a_peak(&chain, tr));
+    let missed = c.trajectory.as_ref().is_none_or(|tr| {
+        let steps = free_end_steps(&chain, tr);
+        passes_a_minimum(&steps) || grazes_a_peak(&steps)
+    });
     let certain = residual_of(plan, &c).filter(|r| clear && !missed && r.abs() > SIGN_BOUND);
     Ok((c.stats, certain))
 }
@@ -420,21 +420,16 @@ fn sign_run(
 /// end velocities and accelerations) is checked for an acceleration that
 /// goes from negative to positive inside the step, or at its end on every
 /// step but the last (which ends on the located peak).
-fn passes_a_minimum(chain: &Chain, tr: &Trajectory) -> bool {
-    let v = chain.mechanical_dim() - 1;
-    let last = tr.t.len().saturating_sub(1);
-    (1..tr.t.len()).any(|k| {
-        let Some(accel) = step_acceleration(tr, v, k) else {
-            return false;
-        };
-        let mut seen_negative = tr.dydt[(k - 1) * tr.dim + v] < 0.0;
-        let upto = if k == last {
+fn passes_a_minimum(steps: &[StepAcceleration]) -> bool {
+    let last = steps.len().saturating_sub(1);
+    steps.iter().enumerate().any(|(i, a)| {
+        let upto = if i == last {
             HERMITE_SAMPLES - 1
         } else {
             HERMITE_SAMPLES
         };
-        (1..=upto).any(|j| {
-            let a = accel(j as f64 / HERMITE_SAMPLES as f64);
+        let mut seen_negative = a[0] < 0.0;
+        a[1..=upto].iter().any(|&a| {
             let turns = seen_negative && a > 0.0;
             seen_negative |= a < 0.0;
             turns
@@ -442,27 +437,42 @@ fn passes_a_minimum(chain: &Chain, tr: &Trajectory) -> bool {
     })
 }
 
-/// The acceleration of component `v` over step `k` of `tr` (from sample
-/// `k - 1` to `k`) as a function of `s` in [0, 1]: the derivative of the
-/// velocity's cubic Hermite interpolant from the end velocities and
-/// accelerations, `a0 (1 - s) + a1 s + c s (1 - s)` with the mean
-/// `(v1 - v0) / h` over the step. `None` for a step of no length.
-fn step_acceleration(tr: &Trajectory, v: usize, k: usize) -> Option<impl Fn(f64) -> f64> {
+/// The free end's acceleration over one step at `HERMITE_SAMPLES + 1`
+/// equally spaced points, both ends included.
+type StepAcceleration = [f64; HERMITE_SAMPLES + 1];
+
+/// The free end's acceleration over every step of `tr` of nonzero length,
+/// sampled once for [`passes_a_minimum`] and [`grazes_a_peak`]: the start
+/// as recorded, then the derivative of the velocity's cubic Hermite
+/// interpolant from the end velocities and accelerations, `a0 (1 - s) +
+/// a1 s + c s (1 - s)` with the mean `(v1 - v0) / h` over the step, at
+/// `s = j / HERMITE_SAMPLES` (at `s = 1` it is `a1`).
+fn free_end_steps(chain: &Chain, tr: &Trajectory) -> Vec<StepAcceleration> {
+    let v = chain.mechanical_dim() - 1;
     let sample = |k: usize| (tr.t[k], tr.y[k * tr.dim + v], tr.dydt[k * tr.dim + v]);
-    let ((t0, v0, a0), (t1, v1, a1)) = (sample(k - 1), sample(k));
-    let h = t1 - t0;
-    if h <= 0.0 {
-        return None;
-    }
-    let c = 6.0 * ((v1 - v0) / h - 0.5 * (a0 + a1));
-    Some(move |s: f64| a0 * (1.0 - s) + a1 * s + c * s * (1.0 - s))
+    (1..tr.t.len())
+        .filter_map(|k| {
+            let ((t0, v0, a0), (t1, v1, a1)) = (sample(k - 1), sample(k));
+            let h = t1 - t0;
+            if h <= 0.0 {
+                return None;
+            }
+            let c = 6.0 * ((v1 - v0) / h - 0.5 * (a0 + a1));
+            let mut a = [a0; HERMITE_SAMPLES + 1];
+            for (j, a) in a.iter_mut().enumerate().skip(1) {
+                let s = j as f64 / HERMITE_SAMPLES as f64;
+                *a = a0 * (1.0 - s) + a1 * s + c * s * (1.0 - s);
+            }
+            Some(a)
+        })
+        .collect()
 }
 
 /// Whether the free end's acceleration along `tr` comes back from near
 /// zero before the end: a local maximum (the acceleration is negative up
 /// to the first peak) within [`GRAZING`] of its largest magnitude, looked
 /// for at each step's start and at the points of its Hermite interpolant
-/// ([`step_acceleration`]) that [`passes_a_minimum`] samples, so a
+/// ([`free_end_steps`]) that [`passes_a_minimum`] checks too, so a
 /// maximum inside a long step counts too. There the exact solution's
 /// acceleration may just touch zero and cross it, a first peak that the
 /// sign run's looser solution does not have at all, so no check of its
@@ -476,27 +486,21 @@ fn step_acceleration(tr: &Trajectory, v: usize, k: usize) -> Option<impl Fn(f64)
 /// looked for: it would put the sign run's residual above the exact one,
 /// and no trusted sign run over the grid or off it has differed by more
 /// than 1.2e-3.
-fn grazes_a_peak(chain: &Chain, tr: &Trajectory) -> bool {
-    let v = chain.mechanical_dim() - 1;
-    let n = tr.t.len();
-    let Some(last) = n.checked_sub(1) else {
+fn grazes_a_peak(steps: &[StepAcceleration]) -> bool {
+    let Some(last) = steps.last() else {
         return false;
     };
-    let mut accel = Vec::with_capacity(last * HERMITE_SAMPLES + 1);
-    for k in 1..n {
-        match step_acceleration(tr, v, k) {
-            Some(a) => {
-                accel.extend((0..HERMITE_SAMPLES).map(|j| a(j as f64 / HERMITE_SAMPLES as f64)))
-            }
-            None => accel.push(tr.dydt[(k - 1) * tr.dim + v]),
-        }
-    }
-    accel.push(tr.dydt[last * tr.dim + v]);
-    if accel.iter().any(|a| !a.is_finite()) {
+    let along: Vec<f64> = steps
+        .iter()
+        .flat_map(|a| &a[..HERMITE_SAMPLES])
+        .chain(std::iter::once(&last[HERMITE_SAMPLES]))
+        .copied()
+        .collect();
+    if along.iter().any(|a| !a.is_finite()) {
         return true;
     }
-    let largest = accel.iter().fold(0.0_f64, |m, a| m.max(a.abs()));
-    accel
+    let largest = along.iter().fold(0.0_f64, |m, a| m.max(a.abs()));
+    along
         .windows(3)
         .any(|w| w[1] > w[0] && w[1] >= w[2] && w[1] > -GRAZING * largest)
 }
@@ -506,7 +510,7 @@ fn grazes_a_peak(chain: &Chain, tr: &Trajectory) -> bool {
 /// ([`grazes_a_peak`]).
 const GRAZING: f64 = 0.01;
 
-/// Parts of a step at whose ends [`passes_a_minimum`] evaluates the
+/// Parts of a step at whose ends [`free_end_steps`] evaluates the
 /// quadratic (the step's start is its known end value).
 const HERMITE_SAMPLES: usize = 32;
 
@@ -806,6 +810,9 @@ mod tests {
     #[test]
     fn a_run_that_comes_back_from_near_zero_acceleration_grazes() {
         let chain = Chain::new(&plan("slow", 1.0, 0.2, 0.01).muscle);
+        let grazes = |samples: &[(f64, f64, f64)]| {
+            grazes_a_peak(&free_end_steps(&chain, &free_end_samples(&chain, samples)))
+        };
         // a = t - 1 on [0, 1]: v = t^2/2 - t.
         let steady: Vec<_> = (0..=10)
             .map(|k| {
@@ -813,7 +820,7 @@ mod tests {
                 (t, 0.5 * t * t - t, t - 1.0)
             })
             .collect();
-        assert!(!grazes_a_peak(&chain, &free_end_samples(&chain, &steady)));
+        assert!(!grazes(&steady));
         // Up to -1e-4 of -1 at t = 1, down again, then up to the peak.
         let at_ends = [
             (0.0, 0.0, -1.0),
@@ -821,12 +828,12 @@ mod tests {
             (2.0, -1.0, -0.5),
             (3.0, -1.3, 0.0),
         ];
-        assert!(grazes_a_peak(&chain, &free_end_samples(&chain, &at_ends)));
+        assert!(grazes(&at_ends));
         // Step ends at -1, -1, 0; inside the first step the interpolant
         // a0 (1 - s) + a1 s + 4 s (1 - s) reaches 0 at s = 1/2 (the mean
         // acceleration (v1 - v0) / h = -1/3).
         let inside = [(0.0, 0.0, -1.0), (1.0, -1.0 / 3.0, -1.0), (2.0, -1.0, 0.0)];
-        assert!(grazes_a_peak(&chain, &free_end_samples(&chain, &inside)));
+        assert!(grazes(&inside));
         // The same shape but coming back only to -0.5 of -1: far from zero.
         let far = [
             (0.0, 0.0, -1.0),
@@ -834,14 +841,11 @@ mod tests {
             (2.0, -1.5, -0.9),
             (3.0, -1.9, 0.0),
         ];
-        assert!(!grazes_a_peak(&chain, &free_end_samples(&chain, &far)));
+        assert!(!grazes(&far));
         let mut broken = steady.clone();
         broken[4].2 = f64::NAN;
-        assert!(grazes_a_peak(&chain, &free_end_samples(&chain, &broken)));
-        assert!(!grazes_a_peak(
-            &chain,
-            &free_end_samples(&chain, &steady[..1])
-        ));
+        assert!(grazes(&broken));
+        assert!(!grazes(&steady[..1]));
     }
 
     /// Sign runs are used only when they save work and decide the same:
